@@ -1,0 +1,89 @@
+"""MAVLink 2 codec and UDP endpoints shared by the plant, the FC and the ground script.
+
+pymavlink must see MAVLINK20=1 before its first import, otherwise the first MAVLink 2 packet
+rebuilds the codec (mavlink-interop.md, "MAVLink 2 signing"); importing this module sets it.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import errno
+import socket
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402  (after MAVLINK20)
+
+LOOPBACK = "127.0.0.1"
+MAX_DATAGRAM_BYTES = 65507
+
+
+def make_codec(system_id: int, component_id: int) -> mavlink.MAVLink:
+    """A socketless codec: `msg.pack(codec)` encodes, `codec.parse_buffer(data)` decodes."""
+    codec = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+    codec.robust_parsing = True  # garbage becomes BAD_DATA instead of an exception
+    return codec
+
+
+def parse_hostport(text: str, default_host: str = LOOPBACK) -> tuple[str, int]:
+    """'HOST:PORT' or 'PORT' → (host, port), with a clear error for anything else."""
+    host, sep, port_text = text.rpartition(":")
+    if not sep:
+        host, port_text = default_host, text
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise ValueError(f"expected HOST:PORT, got {text!r}") from None
+    if not 0 <= port <= 65535:
+        raise ValueError(f"port out of range in {text!r}")
+    return (host or default_host), port
+
+
+@dataclass
+class Datagram:
+    data: bytes
+    sender: tuple[str, int]
+
+
+class UdpEndpoint:
+    """A non-blocking UDP socket bound to (host, port); port 0 picks a free port."""
+
+    def __init__(self, host: str = LOOPBACK, port: int = 0, *, reuse: bool = False) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        if reuse:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        # A lockstep burst is small, but a GCS parameter download is not: keep generous buffers.
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
+        self.sock.bind((host, port))
+        self.sock.setblocking(False)
+        self.address: tuple[str, int] = self.sock.getsockname()
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def send(self, data: bytes, address: tuple[str, int]) -> bool:
+        """Send one datagram; False (not an exception) when the peer is gone or the buffer full."""
+        try:
+            self.sock.sendto(data, address)
+            return True
+        except OSError as exc:
+            if exc.errno in (errno.ECONNREFUSED, errno.EAGAIN, errno.ENOBUFS, errno.EWOULDBLOCK):
+                return False
+            raise
+
+    def receive(self) -> Datagram | None:
+        """One pending datagram, or None."""
+        try:
+            data, sender = self.sock.recvfrom(MAX_DATAGRAM_BYTES)
+        except (BlockingIOError, InterruptedError):
+            return None
+        except ConnectionRefusedError:
+            # Linux reports an earlier send's ICMP "port unreachable" on the next receive.
+            return None
+        return Datagram(data, sender)
+
+    def close(self) -> None:
+        self.sock.close()
