@@ -69,6 +69,24 @@ def replace_path(obj: T, dotted: str, value: Any) -> T:
         raise ConfigError(f"{dotted}: {exc}") from None
 
 
+def with_overrides(obj: T, overrides: list[tuple[str, Any]]) -> T:
+    """Apply dotted-key overrides together, validating once at the end (so that settings that
+    depend on each other, like a start in the air and its altitude, can change together)."""
+    data = to_dict(obj)
+    for dotted, value in overrides:
+        node = data
+        parts = dotted.split(".")
+        for part in parts[:-1]:
+            if not isinstance(node, dict) or part not in node:
+                raise ConfigError(f"unknown setting {dotted!r}")
+            node = node[part]
+        if not isinstance(node, dict) or parts[-1] not in node:
+            known = ", ".join(sorted(node)) if isinstance(node, dict) else ""
+            raise ConfigError(f"unknown setting {dotted!r}; known here: {known}")
+        node[parts[-1]] = value
+    return from_dict(type(obj), data, "")
+
+
 def to_dict(obj: Any) -> Any:
     """Dataclass → plain dict (for logging the configuration a run used)."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):

@@ -87,3 +87,17 @@ class UdpEndpoint:
 
     def close(self) -> None:
         self.sock.close()
+
+
+STATUSTEXT_CHUNK_CHARS = 50
+
+
+def statustext_messages(severity: int, text: str, message_id: int) -> list[mavlink.MAVLink_statustext_message]:
+    """STATUSTEXT for `text`, split into 50-character chunks when longer (MAVLink 2: `id` ties
+    the chunks together, `chunk_seq` orders them; id 0 means a single-chunk message)."""
+    data = text.encode("utf-8", "replace")
+    if len(data) <= STATUSTEXT_CHUNK_CHARS:
+        return [mavlink.MAVLink_statustext_message(severity, data, 0, 0)]
+    chunks = [data[i:i + STATUSTEXT_CHUNK_CHARS] for i in range(0, len(data), STATUSTEXT_CHUNK_CHARS)]
+    ident = (message_id % 65535) + 1
+    return [mavlink.MAVLink_statustext_message(severity, c, ident, seq) for seq, c in enumerate(chunks)]

@@ -139,14 +139,15 @@ def rk4_step(
     substeps: int,
     breakdown: np.ndarray,
 ) -> None:
-    """Advance x in place by `substeps` RK4 steps of dt_s/substeps; renormalise the quaternion."""
+    """Advance x in place by `substeps` RK4 steps of dt_s/substeps; renormalise the quaternion.
+    `breakdown` is scratch space here; the caller evaluates the outputs at the new state."""
     h = dt_s / substeps
     k1 = np.empty(STATE_SIZE)
     k2 = np.empty(STATE_SIZE)
     k3 = np.empty(STATE_SIZE)
     k4 = np.empty(STATE_SIZE)
     tmp = np.empty(STATE_SIZE)
-    scratch = np.empty(BREAKDOWN_SIZE)
+    scratch = breakdown
     for _ in range(substeps):
         derivative(x, rotor_cmd, effectiveness, wind_ned, c, k1, scratch)
         tmp[:] = x + 0.5 * h * k1
@@ -158,5 +159,3 @@ def rk4_step(
         x += (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         norm = np.sqrt(x[6] ** 2 + x[7] ** 2 + x[8] ** 2 + x[9] ** 2)
         x[6:10] /= norm
-    # The breakdown the log shows belongs to the state at the end of the step.
-    derivative(x, rotor_cmd, effectiveness, wind_ned, c, k1, breakdown)

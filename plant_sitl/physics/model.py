@@ -119,6 +119,7 @@ class QuadrotorModel:
         self.crash_reason = ""
         self.crash_time_s = math.nan
         self._scratch = np.zeros(STATE_SIZE)
+        self._free_specific_force = np.zeros(3)  # body forces / m, without the ground's reaction
         self.reset(InitialState())
 
     # ------------------------------------------------------------------ state control
@@ -152,22 +153,41 @@ class QuadrotorModel:
 
     # ------------------------------------------------------------------ stepping
     def step(self, rotor_cmd_rad_s: np.ndarray, wind_ned_m_s: np.ndarray) -> None:
-        """Advance one control period with commands held constant (zero-order hold)."""
+        """Advance one control period with commands and wind held constant (zero-order hold),
+        then evaluate the outputs (forces, specific force) at the new state."""
+        self.integrate(rotor_cmd_rad_s, wind_ned_m_s)
+        self.update_outputs(wind_ned_m_s)
+
+    def integrate(self, rotor_cmd_rad_s: np.ndarray, wind_ned_m_s: np.ndarray) -> None:
+        """The state part of `step`. Until `update_outputs` the force breakdown is stale: a
+        caller may change faults or wind at the new time in between (the simulator does)."""
         self.rotor_command[:] = rotor_cmd_rad_s
         self.wind_ned_m_s[:] = wind_ned_m_s
+        # Lift-off is judged on the forces of the state at the start of the step.
+        accel_down_start = self._accel_down()
         rk4_step(
             self.state, self.rotor_command, self.effectiveness, self.wind_ned_m_s,
             self.constants, self.step_s, self.config.substeps, self.breakdown,
         )
         self.step_index += 1
         self.time_s = self.step_index * self.step_s
-        self._apply_ground_contact()
+        self._apply_ground_contact(accel_down_start)
+
+    def update_outputs(self, wind_ned_m_s: np.ndarray) -> None:
+        """Forces, moments and specific force at the current state, with this wind."""
+        self.wind_ned_m_s[:] = wind_ned_m_s
+        self._evaluate()
+
+    def _accel_down(self) -> float:
+        dcm = quat_to_dcm(self.state[6:10])
+        return float((dcm @ self._free_specific_force)[2] + self.constants.gravity_m_s2)
 
     def _evaluate(self) -> None:
         derivative(
             self.state, self.rotor_command, self.effectiveness, self.wind_ned_m_s,
             self.constants, self._scratch, self.breakdown,
         )
+        self._free_specific_force[:] = self.breakdown[BD_SPECIFIC_FORCE]
         if self.on_ground:
             self._rest_specific_force()
 
@@ -176,16 +196,14 @@ class QuadrotorModel:
         dcm = quat_to_dcm(self.state[6:10])
         self.breakdown[BD_SPECIFIC_FORCE] = dcm.T @ np.array([0.0, 0.0, -self.constants.gravity_m_s2])
 
-    def _apply_ground_contact(self) -> None:
+    def _apply_ground_contact(self, accel_down_start: float) -> None:
         s = self.state
         ground = self.config.ground
         if s[2] < ground.height_ned_m and not self.on_ground:
             return  # airborne
         if self.on_ground and not self.crashed:
             # Resting: lift off once the net force points up (body forces beat gravity).
-            dcm = quat_to_dcm(s[6:10])
-            accel_down = (dcm @ self.breakdown[BD_SPECIFIC_FORCE])[2] + self.constants.gravity_m_s2
-            if accel_down < 0.0 and s[2] <= ground.height_ned_m:
+            if accel_down_start < 0.0 and s[2] <= ground.height_ned_m:
                 self.on_ground = False
                 return
         elif not self.on_ground:

@@ -1,0 +1,90 @@
+"""The two clock modes of the plant process (docs/protocol.md).
+
+lockstep: for each step k the plant sends the sensors of t_k and waits for the FC's
+HIL_ACTUATOR_CONTROLS with time_usec = t_k; only then does it integrate to t_{k+1}. An unanswered
+step is re-sent every `resend_after_s`; time never advances unanswered. Runs as fast as both
+processes allow and gives identical outputs for identical inputs.
+
+realtime: steps are paced to the wall clock × speed_factor. The FC's silence does not stop time;
+the last actuator command is held for `command_hold_s`, then the rotors stop (as PX4's simulator
+side does).
+"""
+
+from __future__ import annotations
+
+import selectors
+import time
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from plant_sitl.app import PlantProcess
+
+
+class PeerTimeout(Exception):
+    """Lockstep: the FC did not answer within peer_timeout_s."""
+
+
+def run_lockstep(proc: "PlantProcess", end_step: int | None) -> None:
+    sim = proc.sim
+    clock = sim.config.clock
+    selector = selectors.DefaultSelector()
+    selector.register(proc.endpoint.sock, selectors.EVENT_READ)
+    proc.wait_for_peer(selector)
+    while end_step is None or sim.step_index < end_step:
+        datagram = proc.sensor_datagram()
+        proc.send_to_peer(datagram)
+        target = sim.time_us
+        silent_since = time.monotonic()
+        last_send = silent_since
+        answered = None
+        while answered is None:
+            if not selector.select(timeout=clock.resend_after_s):
+                now = time.monotonic()
+                if clock.peer_timeout_s and now - silent_since > clock.peer_timeout_s:
+                    raise PeerTimeout(f"no answer to step at t = {target} µs for {clock.peer_timeout_s} s")
+                if now - last_send >= clock.resend_after_s:
+                    proc.resends += 1
+                    proc.send_to_peer(datagram)
+                    last_send = now
+                continue
+            for command in proc.drain():
+                if command.time_usec == target:
+                    answered = command
+                elif command.time_usec > target:
+                    proc.notify("warning", f"actuator time {command.time_usec} µs is ahead of the step {target} µs; ignored")
+        proc.apply_actuators(answered)
+        proc.advance()
+
+
+def run_realtime(proc: "PlantProcess", end_step: int | None) -> None:
+    sim = proc.sim
+    clock = sim.config.clock
+    selector = selectors.DefaultSelector()
+    selector.register(proc.endpoint.sock, selectors.EVENT_READ)
+    wall_period = sim.period_s / clock.speed_factor
+    next_tick = time.monotonic()
+    last_command_step = None
+    hold_steps = max(1, round(clock.command_hold_s / sim.period_s))
+    while end_step is None or sim.step_index < end_step:
+        if proc.peer is not None:
+            proc.send_to_peer(proc.sensor_datagram())
+        next_tick += wall_period
+        latest = None
+        while True:
+            remaining = next_tick - time.monotonic()
+            for command in proc.drain():
+                latest = command
+            if remaining <= 0:
+                break
+            selector.select(timeout=remaining)
+        now = time.monotonic()
+        if now - next_tick > 0.1:
+            proc.overruns += 1
+            next_tick = now  # fell behind: do not burst to catch up
+        if latest is not None:
+            proc.apply_actuators(latest)
+            last_command_step = sim.step_index
+        elif last_command_step is not None and sim.step_index - last_command_step > hold_steps and sim.armed:
+            sim.stop_rotors()
+            proc.notify("warning", f"no actuator command for {clock.command_hold_s} s: rotors stopped")
+        proc.advance()

@@ -1,0 +1,276 @@
+"""The plant's MAVLink side: sensor messages out, actuator and simulation-control messages in.
+
+Message set and conventions: shared/reference/mavlink-interop.md ("Plant ↔ flight controller",
+"ODOMETRY", "Rotor speed telemetry", "Failure injection"), and sitl_common/sim_protocol.py for
+the simulation-control commands. The bridge never touches a socket: it turns a simulator step
+into one datagram and a datagram into actions, so the clock loops (clock.py) own all I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from plant_sitl.physics.wind import GustConfig
+from plant_sitl.simulator import (
+    ConstantWindEvent,
+    Event,
+    GustEvent,
+    ResetEvent,
+    RotorEffectivenessEvent,
+    Simulator,
+)
+from plant_sitl.sim_params import SimParameters
+from sitl_common.mavlink_io import make_codec, mavlink, statustext_messages
+from sitl_common.sim_protocol import (
+    ARMED_MODE_FLAG,
+    PLANT_COMPONENT_ID,
+    SIM_CMD_GUST,
+    SIM_CMD_RESET,
+    SIM_CMD_ROTOR_EFFECTIVENESS,
+    SIM_CMD_WIND,
+    SYSTEM_ID,
+    rpm_from_rad_s,
+)
+
+# HIL_SENSOR.fields_updated: accel 0x7 | gyro 0x38 | mag 0x1C0 | abs pressure, pressure alt,
+# temperature 0x1A00 (mavlink-interop.md).
+HIL_SENSOR_FIELDS = 0x7 | 0x38 | 0x1C0 | 0x1A00
+_NAN21 = [math.nan] * 21
+_GUST_AXES = {1: "north", 2: "east", 3: "down"}
+
+
+@dataclass
+class ActuatorCommand:
+    time_usec: int
+    controls: list[float]
+    armed: bool
+    lockstep_flag: bool
+
+
+@dataclass
+class Incoming:
+    """What one datagram asked for."""
+
+    actuators: list[ActuatorCommand] = field(default_factory=list)
+    replies: list[bytes] = field(default_factory=list)  # to the sender
+    is_peer_traffic: bool = False  # the sender speaks the simulator protocol (actuators/heartbeat)
+
+
+class PlantBridge:
+    """Encodes sensor datagrams and decodes what peers send. `notify(level, text)` reports
+    problems (the plant logs them and may forward them as STATUSTEXT)."""
+
+    def __init__(self, sim: Simulator, notify: Callable[[str, str], None]) -> None:
+        self.sim = sim
+        self.notify = notify
+        self.codec = make_codec(SYSTEM_ID, PLANT_COMPONENT_ID)
+        self.params = SimParameters(sim)
+        gt_rate = sim.config.clock.ground_truth_rate_hz
+        self.ground_truth_period_steps = max(1, round(1.0 / (gt_rate * sim.period_s)))
+        self.sent_messages: list[mavlink.MAVLink_message] = []  # the last datagram's messages
+        self.last_requests: list[mavlink.MAVLink_message] = []  # commands/params of the last datagram
+        self._statustext_count = 0
+        self._rejected_actuators = 0
+        self._clamped_actuators = 0
+
+    # ------------------------------------------------------------------ out
+    def sensor_datagram(self) -> bytes:
+        """All messages due at the simulator's current step, concatenated in one datagram."""
+        sim = self.sim
+        r = sim.readings
+        t_us = sim.time_us
+        codec = self.codec
+        msgs: list[mavlink.MAVLink_message] = []
+        a, g, m = r.accel_body_m_s2, r.gyro_body_rad_s, r.mag_body_gauss
+        msgs.append(
+            mavlink.MAVLink_hil_sensor_message(
+                t_us, a[0], a[1], a[2], g[0], g[1], g[2], m[0], m[1], m[2],
+                r.abs_pressure_hpa, 0.0, r.pressure_alt_m, r.temperature_c, HIL_SENSOR_FIELDS, 0,
+            )
+        )
+        odo = r.odometry
+        if odo is not None:
+            p, q, v, w = odo.position_ned_m, odo.quaternion, odo.velocity_body_frd_m_s, odo.angular_rate_body_rad_s
+            msgs.append(
+                mavlink.MAVLink_odometry_message(
+                    t_us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+                    p[0], p[1], p[2], [q[0], q[1], q[2], q[3]], v[0], v[1], v[2], w[0], w[1], w[2],
+                    _NAN21, _NAN21, 0, mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100,
+                )
+            )
+        rpm = r.rotor_speeds_rad_s
+        for i in range(4):
+            msgs.append(mavlink.MAVLink_raw_rpm_message(i, rpm_from_rad_s(rpm[i])))
+        gps = r.gps
+        if gps is not None:
+            vn, ve, vd = gps.vel_ned_m_s
+            ground_speed = math.hypot(vn, ve)
+            cog = round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100) % 36000 if ground_speed > 0.1 else 65535
+            msgs.append(
+                mavlink.MAVLink_hil_gps_message(
+                    t_us, gps.fix_type, round(gps.lat_deg * 1e7), round(gps.lon_deg * 1e7),
+                    round(gps.alt_amsl_m * 1000), min(65535, round(gps.eph_m * 100)),
+                    min(65535, round(gps.epv_m * 100)), min(65535, round(ground_speed * 100)),
+                    _cm_s(vn), _cm_s(ve), _cm_s(vd), cog, gps.satellites, 0, 0,
+                )
+            )
+        if sim.step_index % self.ground_truth_period_steps == 0:
+            msgs.append(self._ground_truth_message(t_us))
+        self.sent_messages = msgs
+        return b"".join(msg.pack(codec) for msg in msgs)
+
+    def _ground_truth_message(self, t_us: int) -> mavlink.MAVLink_hil_state_quaternion_message:
+        model = self.sim.model
+        q, w, v = model.quaternion, model.rate_body_rad_s, model.velocity_ned_m_s
+        lat, lon, alt = self.sim.sensors.geodetic_from_ned(model.position_ned_m)
+        airspeed = float(np.linalg.norm(model.breakdown[15:18]))
+        f = model.specific_force_body_m_s2
+        mg = 1000.0 / 9.80665
+        return mavlink.MAVLink_hil_state_quaternion_message(
+            t_us, [q[0], q[1], q[2], q[3]], w[0], w[1], w[2], round(lat * 1e7), round(lon * 1e7),
+            round(alt * 1000), _cm_s(v[0]), _cm_s(v[1]), _cm_s(v[2]),
+            min(65535, round(airspeed * 100)), min(65535, round(airspeed * 100)),
+            _int16(f[0] * mg), _int16(f[1] * mg), _int16(f[2] * mg),
+        )
+
+    # ------------------------------------------------------------------ in
+    def handle_datagram(self, data: bytes) -> Incoming:
+        incoming = Incoming()
+        self.last_requests = []
+        try:
+            messages = self.codec.parse_buffer(data) or []
+        except Exception as exc:  # robust_parsing makes this rare; never let input kill the plant
+            self.notify("warning", f"unparseable datagram ({len(data)} bytes): {exc}")
+            return incoming
+        for msg in messages:
+            kind = msg.get_type()
+            if kind == "HIL_ACTUATOR_CONTROLS":
+                incoming.is_peer_traffic = True
+                command = self._decode_actuators(msg)
+                if command is not None:
+                    incoming.actuators.append(command)
+            elif kind == "HEARTBEAT":
+                incoming.is_peer_traffic = True
+            elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+                self.last_requests.append(msg)
+                reply = self._handle_command(msg)
+                if reply is not None:
+                    incoming.replies.append(reply)
+            elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+                self.last_requests.append(msg)
+                incoming.replies.extend(self.params.handle(msg, self.codec, self.notify))
+            elif kind == "BAD_DATA":
+                self.notify("warning", "bad MAVLink data received (ignored)")
+        return incoming
+
+    def _decode_actuators(self, msg: mavlink.MAVLink_hil_actuator_controls_message) -> ActuatorCommand | None:
+        controls = list(msg.controls[:4])
+        armed = bool(msg.mode & ARMED_MODE_FLAG)
+        if armed and not all(math.isfinite(c) for c in controls):
+            self._rejected_actuators += 1
+            self.notify(
+                "error",
+                f"actuators rejected (non-finite): {controls} at {msg.time_usec} µs; previous command kept",
+            )
+            return None
+        if armed and any(c < 0.0 or c > 1.0 for c in controls):
+            self._clamped_actuators += 1
+            self.notify("warning", f"actuators clamped to [0, 1]: {controls} at {msg.time_usec} µs")
+        return ActuatorCommand(msg.time_usec, controls, armed, bool(msg.flags & 1))
+
+    def _handle_command(self, msg) -> bytes | None:
+        command = msg.command
+        if msg.target_system not in (0, SYSTEM_ID):
+            return None
+        if msg.get_type() == "COMMAND_INT":
+            params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z]
+        else:
+            params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+        try:
+            event, effect_time_s = self._command_event(command, params)
+        except _Unsupported:
+            if msg.target_component not in (0, PLANT_COMPONENT_ID):
+                return None  # someone else's command that reached us; not ours to answer
+            return self._ack(msg, mavlink.MAV_RESULT_UNSUPPORTED, 0)
+        except ValueError as exc:
+            self.notify("error", f"command {command} denied: {exc}")
+            return self._ack(msg, mavlink.MAV_RESULT_DENIED, 0)
+        effective_s = self.sim.schedule(event, effect_time_s)
+        self.notify("info", f"command {command} accepted: {event.describe()} at t = {effective_s:.3f} s")
+        return self._ack(msg, mavlink.MAV_RESULT_ACCEPTED, round(effective_s * 1000))
+
+    def _command_event(self, command: int, p: list[float]) -> tuple[Event, float]:
+        if command == mavlink.MAV_CMD_INJECT_FAILURE:
+            unit, kind, instance = p[0], p[1], p[2]
+            if unit != mavlink.FAILURE_UNIT_SYSTEM_MOTOR:
+                raise ValueError(f"failure unit {unit:g} not simulated (only SYSTEM_MOTOR = 101)")
+            if kind == mavlink.FAILURE_TYPE_OK:
+                mu = 1.0
+            elif kind == mavlink.FAILURE_TYPE_OFF:
+                mu = 0.0
+            else:
+                raise ValueError(f"failure type {kind:g} not simulated for motors (OK 0 and OFF 1 are)")
+            return RotorEffectivenessEvent(_rotor(instance), mu), math.nan
+        if command == SIM_CMD_ROTOR_EFFECTIVENESS:
+            mu = p[1]
+            if not (math.isfinite(mu) and 0.0 <= mu <= 1.0):
+                raise ValueError(f"rotor effectiveness must be in [0, 1], got {mu:g}")
+            return RotorEffectivenessEvent(_rotor(p[0]), float(mu)), _time(p[2])
+        if command == SIM_CMD_WIND:
+            wind = (p[0], p[1], p[2])
+            if not all(math.isfinite(v) and abs(v) <= 50.0 for v in wind):
+                raise ValueError(f"wind components must be finite and within ±50 m/s, got {wind}")
+            return ConstantWindEvent(tuple(float(v) for v in wind)), _time(p[3])  # type: ignore[arg-type]
+        if command == SIM_CMD_GUST:
+            if p[0] == 0:
+                return GustEvent(None), math.nan
+            axis = _GUST_AXES.get(int(p[0])) if math.isfinite(p[0]) and p[0] == int(p[0]) else None
+            if axis is None:
+                raise ValueError(f"gust axis must be 1 (N), 2 (E) or 3 (D), got {p[0]:g}")
+            if not (math.isfinite(p[3]) and abs(p[3]) <= 50.0):
+                raise ValueError(f"gust peak must be finite and within ±50 m/s, got {p[3]:g}")
+            return GustEvent(GustConfig(axis, float(p[1]), float(p[2]), float(p[3]))), math.nan
+        if command == SIM_CMD_RESET:
+            return ResetEvent(), _time(p[0])
+        raise _Unsupported
+
+    def _ack(self, msg, result: int, result_param2: int) -> bytes:
+        ack = mavlink.MAVLink_command_ack_message(
+            msg.command, result, 0, result_param2, msg.get_srcSystem(), msg.get_srcComponent()
+        )
+        return ack.pack(self.codec)
+
+    def status_text(self, severity: int, text: str) -> bytes:
+        self._statustext_count += 1
+        return b"".join(m.pack(self.codec) for m in statustext_messages(severity, text, self._statustext_count))
+
+
+class _Unsupported(Exception):
+    pass
+
+
+def _rotor(value: float) -> int:
+    if not (math.isfinite(value) and value == int(value) and 0 <= value <= 4):
+        raise ValueError(f"rotor must be 1..4 (0 = all), got {value:g}")
+    return int(value)
+
+
+def _time(value: float) -> float:
+    """Effect time in simulated seconds; NaN, 0 or negative mean 'now'."""
+    if math.isnan(value) or value <= 0.0:
+        return math.nan
+    if not math.isfinite(value):
+        raise ValueError("effect time must be finite")
+    return float(value)
+
+
+def _cm_s(v_m_s: float) -> int:
+    return _int16(v_m_s * 100.0)
+
+
+def _int16(x: float) -> int:
+    return max(-32767, min(32767, round(x)))
