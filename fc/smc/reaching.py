@@ -1,0 +1,23 @@
+"""The fast-terminal-sliding-mode reaching law of §2.1 (used by Eq. (7) and Eq. (14))."""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from fc.smc.gains import SlidingModeGains
+from fc.smc.surface import sig
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def reaching_law(s: npt.ArrayLike, gains: SlidingModeGains, out: FloatArray | None = None) -> FloatArray:
+    """v_s = −K1 s − K2 sig(s)^ρ, element-wise (K1, K2 diagonal; 0 < ρ < 1).
+
+    Continuous and exactly 0 at s = 0 with no warning. ρ = 0 would be the discontinuous law that
+    chatters, ρ = 1 the linear one that only converges asymptotically (§2.1). `out` must not be s.
+    """
+    v_s = sig(s, gains.rho, out=out)
+    v_s *= gains.k2
+    v_s += gains.k1 * np.asarray(s)
+    return np.negative(v_s, out=v_s)
