@@ -1,0 +1,76 @@
+"""The plant's simulator and the FC's estimator + cascade coupled in one process, step by step,
+with the same data path as over MAVLink minus the sockets (for control-law tests)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fc.estimation.estimator import Estimator
+from fc.quadrotor.cascade import Cascade
+from fc.quadrotor.cascade_config import CascadeConfig
+from fc.state import Reference
+from plant_sitl.config import PlantConfig, StartConfig
+from plant_sitl.physics.wind import WindConfig, paper_gusts
+from plant_sitl.simulator import RotorEffectivenessEvent, Simulator
+from sitl_common.airframe import BEBOP2
+from sitl_common.sim_protocol import rotor_speed_to_control
+
+SCENARIO3_FAULTS = ((10.0, 1), (15.0, 2), (20.0, 3), (25.0, 4))
+
+
+@dataclass
+class Trace:
+    time_s: list[float] = field(default_factory=list)
+    position_error_m: list[np.ndarray] = field(default_factory=list)
+    sliding_outer: list[np.ndarray] = field(default_factory=list)
+    rotor_cmd: list[np.ndarray] = field(default_factory=list)
+    crashed_at_s: float | None = None
+
+    def max_error_after(self, t_s: float) -> float:
+        return max(float(np.linalg.norm(e)) for t, e in zip(self.time_s, self.position_error_m) if t >= t_s)
+
+
+def fly(trajectory, cascade_config: CascadeConfig, duration_s: float, *, initial_error_m=(0.0, 0.0, 0.0),
+        gusts: bool = False, faults=(), period_s: float = 0.002) -> Trace:
+    start = trajectory.sample(0.0).position_ned_m + np.asarray(initial_error_m, dtype=float)
+    plant = PlantConfig(start=StartConfig(in_air=True, position_ned_m=tuple(float(v) for v in start)),
+                        wind=WindConfig(gusts=paper_gusts() if gusts else ()))
+    sim = Simulator(plant)
+    for time_s, rotor in faults:
+        sim.schedule(RotorEffectivenessEvent(rotor, 0.5), time_s)
+    cascade = Cascade(cascade_config, BEBOP2, period_s)
+    estimator = Estimator()
+    ref = Reference()
+    trace = Trace()
+    for _ in range(round(duration_s / period_s)):
+        r = sim.readings
+        t_us = sim.time_us
+        estimator.update_imu(t_us, r.accel_body_m_s2, r.gyro_body_rad_s)
+        o = r.odometry
+        estimator.update_odometry(t_us, o.position_ned_m, o.quaternion, o.velocity_body_frd_m_s)
+        for i in range(4):
+            estimator.update_rotor_speed(t_us, i, r.rotor_speeds_rad_s[i])
+        est = estimator.finish_step()
+        s = trajectory.sample(sim.time_s)
+        ref.position_ned_m[:] = s.position_ned_m
+        ref.velocity_ned_m_s[:] = s.velocity_ned_m_s
+        ref.accel_ned_m_s2[:] = s.accel_ned_m_s2
+        ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_accel_rad_s2 = s.yaw_rad, s.yaw_rate_rad_s, s.yaw_accel_rad_s2
+        w = cascade.step(est, ref, estimator.body_to_ned)
+        trace.time_s.append(sim.time_s)
+        trace.position_error_m.append(est.position_ned_m - s.position_ned_m)
+        trace.sliding_outer.append(cascade.translational.out.s.copy())
+        trace.rotor_cmd.append(w.copy())
+        sim.set_actuators([rotor_speed_to_control(x) for x in w], armed=True)
+        sim.step()
+        if sim.model.crashed:
+            trace.crashed_at_s = sim.time_s
+            break
+    return trace
+
+
+def preset(name: str, **changes) -> CascadeConfig:
+    return dataclasses.replace(CascadeConfig.preset(name), **changes)
