@@ -19,6 +19,12 @@ Simulation control (acknowledged with COMMAND_ACK by the plant):
   cleared; simulated time keeps running forward (the FC's clock never goes back).
 Every accepted command's COMMAND_ACK carries in `result_param2` the simulated time, in ms, at
 which it takes (or took) effect.
+
+Scripted sessions (the FC, docs/scripted-runs.md):
+- FC_CMD_SCRIPT_HOLD (MAV_CMD_USER_5): param1 = 1 open or extend a session with the clock held
+  at param2 (ms of FC time: the FC answers no plant step after it), 0 = close the session.
+  While a session is open, SET_POSITION_TARGET_LOCAL_NED.time_boot_ms is the FC time at which
+  the setpoint applies.
 """
 
 from __future__ import annotations
@@ -42,6 +48,7 @@ SIM_CMD_ROTOR_EFFECTIVENESS = mavlink.MAV_CMD_USER_1
 SIM_CMD_WIND = mavlink.MAV_CMD_USER_2
 SIM_CMD_GUST = mavlink.MAV_CMD_USER_3
 SIM_CMD_RESET = mavlink.MAV_CMD_USER_4
+FC_CMD_SCRIPT_HOLD = mavlink.MAV_CMD_USER_5
 PLANT_COMMANDS = frozenset(
     {
         mavlink.MAV_CMD_INJECT_FAILURE,

@@ -1,0 +1,5 @@
+import sys
+
+from fc.cli import main
+
+sys.exit(main())

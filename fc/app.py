@@ -1,0 +1,267 @@
+"""The flight controller process: links, estimator, commander, cascade, telemetry, log.
+
+One thread, one `select` loop over three UDP sockets (plant, GCS, API). A plant step is
+processed when its HIL_SENSOR arrives (lockstep: the plant waits for our answer); GCS and API
+traffic is handled whenever it arrives, so commands get their COMMAND_ACK within milliseconds
+of wall time even while a scripted session holds the clock. The FC's clock is the plant's
+`time_usec`; every timed behaviour (telemetry rates, failsafes, auto-disarm) uses it, so a
+lockstep run is deterministic.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import selectors
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from fc.estimation.estimator import Estimator
+from fc.links.plant_link import PlantLink
+from fc.links.udp_link import Link, LinkConfig, MavlinkPort
+from fc.log import FcLog, message_fields
+from fc.quadrotor.cascade import Cascade
+from fc.vehicle.params import ParameterStore, ParamProtocol
+from fc.vehicle.vehicle import Vehicle
+from sitl_common.airframe import BEBOP2, Airframe
+from sitl_common.config_io import to_dict
+from sitl_common.mavlink_io import LOOPBACK, mavlink
+from sitl_common.sim_protocol import FC_COMPONENT_ID, PLANT_COMMANDS, PLANT_COMPONENT_ID, SYSTEM_ID
+
+WALL_HEARTBEAT_S = 1.0  # heartbeats keep flowing in wall time while the clock is held
+
+
+@dataclass(frozen=True)
+class FcConfig:
+    plant_address: tuple[str, int] = (LOOPBACK, 4560)
+    gcs: LinkConfig = field(default_factory=lambda: LinkConfig("gcs", 18570, 14550))
+    api: LinkConfig = field(default_factory=lambda: LinkConfig("api", 14580, 14540))
+    controller: str = "intsmc"
+    airframe: Airframe = BEBOP2
+    control_period_s: float = 0.002
+    log_path: Path | None = None
+    quiet: bool = False
+    param_overrides: tuple[tuple[str, float], ...] = ()
+    # Start with the clock held before step 0 (a scripted session): the FC reads the plant's
+    # first sensors but answers nothing until a ground script moves the horizon.
+    hold_at_start: bool = False
+
+
+class FlightController:
+    def __init__(self, config: FcConfig) -> None:
+        self.config = config
+        self.estimator = Estimator()
+        self.params = ParameterStore()
+        self.params.apply_preset(config.controller)
+        for name, value in config.param_overrides:
+            result = self.params.set(name, value)
+            if not result.accepted:
+                raise ValueError(f"--param {name}={value}: {result.reason}")
+        self.log = FcLog(config.log_path) if config.log_path is not None else None
+        self.plant = PlantLink(config.plant_address, self.estimator, SYSTEM_ID, FC_COMPONENT_ID)
+        self.ports: dict[str, MavlinkPort] = {}
+        for link_config in (config.gcs, config.api):
+            self.ports[link_config.name] = MavlinkPort(Link(link_config), SYSTEM_ID, FC_COMPONENT_ID)
+        self.param_protocols = {name: ParamProtocol(self.params, port.codec) for name, port in self.ports.items()}
+        self.cascade = self._build_cascade()
+        self._cascade_dirty = False
+        self.params.on_change.append(self._on_param_change)
+        self.vehicle = Vehicle(self.params, self.estimator, math.sqrt(self.cascade.model.hover_rotor_speed_sq_rad2_s2),
+                               tuple(self.ports))
+        if config.hold_at_start:
+            self.vehicle.session_horizon_us = -1
+        self.selector = selectors.DefaultSelector()
+        self.selector.register(self.plant.endpoint.sock, selectors.EVENT_READ, "plant")
+        for name, port in self.ports.items():
+            self.selector.register(port.link.endpoint.sock, selectors.EVENT_READ, name)
+        self.pending_step_us: int | None = None
+        self.time_us = 0
+        self._pending_acks: dict[int, list[tuple[str, tuple[str, int]]]] = {}  # plant command → requesters
+        self._last_wall_heartbeat = 0.0
+        self._statustext_id = 0
+        self.steps = 0
+        if self.log is not None:
+            self.log.metadata("fc_config", {"json": json.dumps(to_dict(config), default=str)})
+            self.log.metadata("parameters", {k: repr(v) for k, v in self.params.snapshot().items()})
+
+    # ------------------------------------------------------------------ setup
+    def _build_cascade(self) -> Cascade:
+        return Cascade(self.params.to_cascade_config(), self.config.airframe, self.config.control_period_s)
+
+    def _on_param_change(self, name: str, value) -> None:
+        if self.log is not None:
+            self.log.write(self.log.params, self.time_us, {"name": name, "value": value})
+        # Rebuilt at the next step boundary, never in the middle of one.
+        self._cascade_dirty = True
+
+    # ------------------------------------------------------------------ reporting
+    def notify(self, level: str, text: str) -> None:
+        """STATUSTEXT on every GCS link, the FC log, and stderr for warnings."""
+        severity = {"debug": 7, "info": 6, "notice": 5, "warning": 4, "error": 3, "critical": 2}.get(level, 6)
+        if level != "debug":
+            self._statustext_id += 1
+            from sitl_common.mavlink_io import statustext_messages
+
+            for port in self.ports.values():
+                port.send(statustext_messages(severity, text, self._statustext_id))
+        if self.log is not None:
+            self.log.notice(self.time_us, "fatal" if level == "critical" else ("warning" if level == "notice" else level), text)
+        if not self.config.quiet or level in ("error", "critical"):
+            print(f"[fc {self.time_us / 1e6:9.3f} s] {level}: {text}", file=sys.stderr, flush=True)
+
+    # ------------------------------------------------------------------ main loop
+    def run(self, duration_s: float | None = None) -> None:
+        self.plant.hello()
+        end_us = None if duration_s is None else round(duration_s * 1e6)
+        last_hello = time.monotonic()
+        while end_us is None or self.time_us < end_us:
+            ready = self.selector.select(timeout=0.02)
+            for key, _ in ready:
+                if key.data == "plant":
+                    self._drain_plant()
+                else:
+                    self._drain_gcs(key.data)
+            now = time.monotonic()
+            if self.plant.answered_us < 0 and now - last_hello > 0.5:
+                self.plant.hello()  # the plant may have started after us
+                last_hello = now
+            self._try_step()
+            self._pace_parameters()
+            if now - self._last_wall_heartbeat >= WALL_HEARTBEAT_S:
+                self._send_all(self.vehicle.heartbeat_messages())
+                self._last_wall_heartbeat = now
+
+    def _drain_plant(self) -> None:
+        while (datagram := self.plant.endpoint.receive()) is not None:
+            traffic = self.plant.handle(datagram.data)
+            if traffic.new_step_us is not None:
+                self.pending_step_us = traffic.new_step_us
+                # Commands are judged at the newest sensor time (a held step's data included).
+                self.time_us = traffic.new_step_us
+                self.estimator.finish_step()
+            for msg in traffic.other:
+                self._from_plant(msg)
+
+    def _from_plant(self, msg) -> None:
+        """Plant answers go back to whoever asked (ACKs) or to every link (values, texts)."""
+        raw = msg.get_msgbuf()
+        if msg.get_type() == "STATUSTEXT" and "CRASH" in msg.text:
+            self.vehicle.crashed = True
+            if self.log is not None:
+                self.log.notice(self.time_us, "fatal", f"plant: {msg.text}")
+        if msg.get_type() == "COMMAND_ACK":
+            requesters = self._pending_acks.get(msg.command)
+            if requesters:
+                link_name, address = requesters.pop(0)
+                self.ports[link_name].link.send(raw, address)
+                if self.log is not None:
+                    self.log.write(self.log.commands, self.time_us, {"ack_from_plant": message_fields(msg)})
+                return
+        for port in self.ports.values():
+            port.link.send(raw)
+
+    def _try_step(self) -> None:
+        t = self.pending_step_us
+        if t is None or not self.vehicle.may_step(t):
+            return
+        self.pending_step_us = None
+        self._step(t)
+
+    def _step(self, t_us: int) -> None:
+        self.time_us = t_us
+        if self._cascade_dirty:
+            self.cascade = self._build_cascade()
+            self._cascade_dirty = False
+        self.estimator.finish_step()
+        command = self.vehicle.step(t_us, self.cascade)
+        self.plant.answer(t_us, command.controls, command.armed)
+        self.steps += 1
+        self._send_telemetry(t_us)
+        if self.log is not None:
+            self.log.step(t_us, self.estimator.estimate, self.vehicle, self.cascade, command)
+
+    def _send_telemetry(self, t_us: int) -> None:
+        for name, port in self.ports.items():
+            messages = self.vehicle.telemetry_due(t_us, name)
+            if messages:
+                port.send(messages)
+        for event in self.vehicle.drain_events():
+            self.notify(event.level, event.text)
+
+    def _send_all(self, messages) -> None:
+        for port in self.ports.values():
+            port.send(messages)
+
+    def _pace_parameters(self) -> None:
+        for name, protocol in self.param_protocols.items():
+            if protocol.pending:
+                self.ports[name].send(protocol.next_burst(10))
+
+    # ------------------------------------------------------------------ GCS / API traffic
+    def _drain_gcs(self, link_name: str) -> None:
+        port = self.ports[link_name]
+        while (datagram := port.link.endpoint.receive()) is not None:
+            port.link.peers.add(datagram.sender)
+            try:
+                messages = port.codec.parse_buffer(datagram.data) or []
+            except Exception as exc:  # robust parsing makes this rare; never die of input
+                self.notify("warning", f"unparseable datagram on {link_name}: {exc}")
+                continue
+            for msg in messages:
+                self._handle_gcs_message(link_name, datagram.sender, msg)
+
+    def _handle_gcs_message(self, link_name: str, sender: tuple[str, int], msg) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            return
+        if self.log is not None and kind != "HEARTBEAT":
+            self.log.write(self.log.mavlink_in, self.time_us, {"link": link_name, **message_fields(msg)})
+        port = self.ports[link_name]
+        target_component = getattr(msg, "target_component", None)
+        target_system = getattr(msg, "target_system", None)
+        if target_system not in (None, 0, SYSTEM_ID):
+            return
+        # Routing (the FC is the router, as PX4 and mavlink-router are): the plant's component
+        # and plant-bound simulation commands go to the plant unchanged.
+        if target_component == PLANT_COMPONENT_ID or (
+            kind in ("COMMAND_LONG", "COMMAND_INT") and msg.command in PLANT_COMMANDS
+        ):
+            if kind in ("COMMAND_LONG", "COMMAND_INT"):
+                refusal = self.vehicle.plant_command_refusal(msg)
+                if refusal is not None:
+                    port.send([self.vehicle.ack(msg, mavlink.MAV_RESULT_DENIED)], sender)
+                    self.notify("warning", refusal)
+                    return
+                self._pending_acks.setdefault(msg.command, []).append((link_name, sender))
+            self.plant.forward(msg.get_msgbuf())
+            if self.log is not None:
+                self.log.write(self.log.commands, self.time_us, {"forwarded_to_plant": message_fields(msg), "link": link_name})
+            if target_component != 0:
+                return
+        if kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+            replies = self.param_protocols[link_name].handle(msg)
+            if kind == "PARAM_SET" and self.log is not None:
+                self.log.write(self.log.params, self.time_us, {"set_request": message_fields(msg), "link": link_name})
+            port.send(replies, sender)
+            return
+        replies = self.vehicle.handle(msg, self.time_us, link_name)
+        if replies:
+            port.send(replies, sender)
+        if self.log is not None and kind in ("COMMAND_LONG", "COMMAND_INT", "SET_MODE"):
+            results = [message_fields(r) for r in replies if r.get_type() == "COMMAND_ACK"]
+            self.log.write(self.log.commands, self.time_us, {"link": link_name, "command": message_fields(msg), "results": results})
+        for event in self.vehicle.drain_events():
+            self.notify(event.level, event.text)
+        # A held session may just have been extended.
+        self._try_step()
+
+    def close(self) -> None:
+        if self.log is not None:
+            self.log.close()
+        self.plant.close()
+        for port in self.ports.values():
+            port.link.close()

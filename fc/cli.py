@@ -1,0 +1,104 @@
+"""Command line of the flight controller (`intsmc-fc`, `python -m fc`)."""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import sys
+from pathlib import Path
+
+from sitl_common.mavlink_io import parse_hostport
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="intsmc-fc",
+        description=(
+            "Flight controller flying the paper's cascaded INTSMC/NTSMC over MAVLink, as a PX4-like "
+            "vehicle: QGroundControl connects on UDP 14550, MAVSDK on 14540 (their defaults)."
+        ),
+    )
+    p.add_argument("--plant", default="127.0.0.1:4560", help="plant simulator address HOST:PORT (default %(default)s)")
+    p.add_argument("--controller", default="intsmc", choices=("intsmc", "ntsmc", "vhg-ntsmc"),
+                   help="control law preset (default %(default)s); every gain is also a parameter")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="set a parameter at start, e.g. --param FC_ALLOC=1 (see docs/parameters.md)")
+    p.add_argument("--gcs-port", type=int, default=14550, help="UDP port the GCS listens on (QGC default %(default)s)")
+    p.add_argument("--gcs-local-port", type=int, default=18570, help="our UDP port for the GCS link (PX4: %(default)s; 0 = any)")
+    p.add_argument("--api-port", type=int, default=14540, help="UDP port the API client listens on (MAVSDK default %(default)s)")
+    p.add_argument("--api-local-port", type=int, default=14580, help="our UDP port for the API link (PX4: %(default)s; 0 = any)")
+    p.add_argument("--bind", default="127.0.0.1", help="address of all links (default %(default)s)")
+    p.add_argument("--log-dir", type=Path, help="run directory for fc.mcap (default logs/<UTC time>-fc)")
+    p.add_argument("--no-log", action="store_true", help="do not write a log")
+    p.add_argument("--duration", type=float, help="stop after this many seconds of FC time")
+    p.add_argument("--ports-file", type=Path, help="write the bound ports as JSON once listening (for scripts and tests)")
+    p.add_argument("--script-hold", action="store_true",
+                   help="start with the clock held before step 0, for a scripted session (docs/scripted-runs.md)")
+    p.add_argument("--quiet", action="store_true", help="print only errors")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        plant = parse_hostport(args.plant)
+        overrides = []
+        for item in args.param:
+            name, sep, value = item.partition("=")
+            if not sep:
+                raise ValueError(f"--param expects NAME=VALUE, got {item!r}")
+            overrides.append((name.strip(), float(value)))
+    except ValueError as exc:
+        print(f"intsmc-fc: {exc}", file=sys.stderr)
+        return 2
+    from fc.app import FcConfig, FlightController
+    from fc.links.udp_link import LinkConfig
+    from sitl_common.mcap_log import close_on_signals
+
+    log_path = None
+    if not args.no_log:
+        run_dir = args.log_dir or Path("logs") / (_dt.datetime.now(_dt.UTC).strftime("%Y%m%d-%H%M%S") + "-fc")
+        log_path = run_dir / "fc.mcap"
+    config = FcConfig(
+        plant_address=plant,
+        gcs=LinkConfig("gcs", args.gcs_local_port, args.gcs_port, args.bind),
+        api=LinkConfig("api", args.api_local_port, args.api_port, args.bind),
+        controller=args.controller,
+        log_path=log_path,
+        quiet=args.quiet,
+        param_overrides=tuple(overrides),
+        hold_at_start=args.script_hold,
+    )
+    close_on_signals()
+    try:
+        fc = FlightController(config)
+    except ValueError as exc:
+        print(f"intsmc-fc: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"intsmc-fc: cannot bind a link: {exc.strerror}", file=sys.stderr)
+        return 1
+    try:
+        if args.ports_file:
+            import json
+
+            ports = {name: port.link.endpoint.address[1] for name, port in fc.ports.items()}
+            ports["plant_local"] = fc.plant.endpoint.address[1]
+            tmp = args.ports_file.with_suffix(".tmp")
+            tmp.write_text(json.dumps(ports))
+            tmp.replace(args.ports_file)
+        if not args.quiet:
+            print(f"intsmc-fc: {args.controller}, plant {plant[0]}:{plant[1]}, GCS → udp {args.gcs_port}, "
+                  f"API → udp {args.api_port}", file=sys.stderr, flush=True)
+        fc.run(args.duration)
+        return 0
+    except SystemExit as exc:
+        return exc.code if isinstance(exc.code, int) else 1
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        fc.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

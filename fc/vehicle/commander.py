@@ -1,0 +1,670 @@
+"""The vehicle logic, PX4-like: arming, flight modes, takeoff/land, offboard, failsafes, landing
+detection and auto-disarm. It produces the ``Reference`` the cascade tracks and says whether the
+rotors should be stopped, idling or controlled; it never touches MAVLink itself (the FC turns
+commands into calls here, and drains ``drain_events()`` into STATUSTEXT and the log).
+
+Time is the FC clock in µs (simulated time in lockstep); nothing here reads a clock, so a run is
+deterministic given its inputs.
+
+Behaviour, and where it follows or departs from PX4:
+
+* Arming (MAV_CMD_COMPONENT_ARM_DISARM): refused when the estimate is stale (IMU, odometry and
+  rotor speeds fresh within ``estimate_max_age_s`` — also with force: the controllers cannot run
+  blind), when tilted more than ``arm_max_tilt_rad`` (PX4's failure detector FD_FAIL_R/P, 60°,
+  blocks arming the same way), in Land mode (PX4: "mode prevents arming"), in Offboard without
+  fresh setpoints, and in the air unless forced (param2 = 21196) or ``airborne_start``. Home is
+  set where the vehicle arms (PX4 sets home on arming).
+* Disarm: refused in the air unless forced (PX4: "Disarming denied: not landed"). Auto-disarm
+  COM_DISARM_LAND s after landing is detected and COM_DISARM_PRFLT s after arming without a
+  takeoff (≤ 0 disables either, as in fc/vehicle/params.py).
+* Modes: Hold and Position brake to a stop from the current reference state and hold there
+  (PX4's Hold also brakes and holds; PX4 restarts its smoothing from the *vehicle* state, this FC
+  from the *reference* state, so the reference stays continuous; the two differ by the tracking
+  error). Position mode has no sticks here, so it holds like Hold. Land descends at
+  MPC_LAND_SPEED all the way (PX4 descends faster above MPC_LAND_ALT1/2). Takeoff is accepted
+  while disarmed (QGC arms after it is accepted) and starts on arming; it climbs at MPC_TKO_SPEED
+  to MIS_TAKEOFF_ALT above home (or the commanded AMSL altitude) and switches to Hold at the
+  takeoff point once within ``takeoff_alt_acceptance_m`` (PX4: NAV_MC_ALT_RAD, then Loiter).
+  Offboard is refused without a fresh setpoint (PX4 needs the stream before the switch) and
+  falls back to COM_OBL_RC_ACT (Hold by default) when the applied setpoint is older than
+  COM_OF_LOSS_T (strictly older, by FC time).
+* Landing detection (PX4's land detector idea; the FC does not know the ground height): landed
+  once, for ``land_detect_time_s`` without interruption (LNDMC_TRIG_TIME), the vertical speed is
+  below ``land_detect_vz_max_m_s``, the horizontal below ``land_detect_vxy_max_m_s`` and the
+  thrust is low: mean rotor ω² below ``land_detect_thrust_ratio`` of the hover ω² — a vehicle
+  in the air cannot sit still on low thrust. If the hover rotor speed is not configured (NaN),
+  "low thrust" is replaced by "the reference is at least ``land_detect_ref_gap_m`` below the
+  vehicle" (it was commanded down and did not follow). The accelerometer cannot tell hover from
+  ground contact (both read −g), so it is not used. Disabled during Takeoff.
+* Rotors (``output_mode``): STOPPED when disarmed; IDLE when armed on the ground (before takeoff,
+  after landing; the FC should command idle rotor speeds and reset its controllers, as PX4 spins
+  at idle and its position controller outputs no thrust when landed); CONTROL otherwise, including
+  Offboard on the ground (the stream may lift the vehicle; it counts as airborne once it has
+  climbed ``liftoff_height_m`` above where it stood).
+* Airborne start (the paper's scenarios start in the air at rest, rotors at hover):
+  ``initialise`` sets the landed state from ``airborne_start`` or from rotor speeds above
+  ``land_detect_thrust_ratio`` of hover; arming in the air then holds the current position,
+  continuing from the estimate's velocity.
+
+The reference is continuous in P, V, A (and ψ, ψ̇, ψ̈) across every mode switch and setpoint,
+except by design: when control starts (takeoff, arming in the air, offboard on the ground) it
+starts at the estimate, and with ``offboard_entry_blend = False`` the first offboard full-state
+setpoint applies directly (the paper's deliberate initial tracking error).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fc.state import Estimate, Reference
+from fc.vehicle.modes import FlightMode
+from fc.vehicle.reference import FullStateFollower, SmoothingConfig, SmoothTarget
+from fc.vehicle.setpoints import OffboardSetpoint, SetpointKind, SetpointTimeline
+
+FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 that forces arming/disarming
+
+
+class LandedState(enum.IntEnum):
+    """MAV_LANDED_STATE, as EXTENDED_SYS_STATE reports it."""
+
+    UNDEFINED = 0
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+class OutputMode(enum.Enum):
+    STOPPED = "stopped"  # disarmed: rotors off
+    IDLE = "idle"  # armed on the ground: idle rotor speed, controllers reset
+    CONTROL = "control"  # the cascade tracks ``Reference``
+
+
+class Severity(enum.IntEnum):
+    """MAV_SEVERITY, for STATUSTEXT."""
+
+    EMERGENCY = 0
+    ALERT = 1
+    CRITICAL = 2
+    ERROR = 3
+    WARNING = 4
+    NOTICE = 5
+    INFO = 6
+    DEBUG = 7
+
+
+class EventKind(enum.Enum):
+    ARMED = "armed"
+    DISARMED = "disarmed"
+    AUTO_DISARMED = "auto_disarmed"
+    MODE_CHANGED = "mode_changed"
+    OFFBOARD_LOST = "offboard_lost"
+    TAKEOFF_STARTED = "takeoff_started"
+    TAKEOFF_COMPLETE = "takeoff_complete"
+    LIFTOFF = "liftoff"
+    LANDED = "landed"
+
+
+@dataclass(frozen=True)
+class CommanderEvent:
+    time_us: int
+    kind: EventKind
+    text: str  # ≤ 50 characters: one STATUSTEXT
+    severity: Severity
+
+
+@dataclass(frozen=True)
+class CommanderConfig:
+    """Vehicle settings; the FC fills the PX4-named ones from its parameters (SI units: the
+    yaw limits are PX4 deg/s and deg/s² converted to radians)."""
+
+    takeoff_alt_m: float = 2.5  # MIS_TAKEOFF_ALT
+    takeoff_speed_m_s: float = 1.5  # MPC_TKO_SPEED
+    land_speed_m_s: float = 0.7  # MPC_LAND_SPEED
+    cruise_speed_m_s: float = 5.0  # MPC_XY_CRUISE (Hold, Takeoff, Land, reposition)
+    max_speed_xy_m_s: float = 12.0  # MPC_XY_VEL_MAX (offboard position/velocity setpoints)
+    max_speed_up_m_s: float = 3.0  # MPC_Z_VEL_MAX_UP
+    max_speed_down_m_s: float = 1.5  # MPC_Z_VEL_MAX_DN
+    max_accel_m_s2: float = 3.0  # MPC_ACC_HOR
+    max_accel_up_m_s2: float = 4.0  # MPC_ACC_UP_MAX
+    max_accel_down_m_s2: float = 3.0  # MPC_ACC_DOWN_MAX (z uses the smaller of the two)
+    max_jerk_m_s3: float = 4.0  # MPC_JERK_AUTO
+    yaw_rate_max_rad_s: float = math.radians(60.0)  # MPC_YAWRAUTO_MAX
+    yaw_accel_max_rad_s2: float = math.radians(20.0)  # MPC_YAWRAUTO_ACC
+    yaw_jerk_max_rad_s3: float = math.radians(40.0)  # no PX4 equivalent
+    offboard_loss_timeout_s: float = 1.0  # COM_OF_LOSS_T
+    offboard_loss_mode: FlightMode = FlightMode.HOLD  # COM_OBL_RC_ACT
+    disarm_after_land_s: float = 2.0  # COM_DISARM_LAND (≤ 0 disables)
+    disarm_preflight_s: float = 10.0  # COM_DISARM_PRFLT (≤ 0 disables)
+    estimate_max_age_s: float = 0.1
+    arm_max_tilt_rad: float = math.radians(60.0)  # FD_FAIL_R / FD_FAIL_P
+    takeoff_alt_acceptance_m: float = 0.8  # NAV_MC_ALT_RAD
+    liftoff_height_m: float = 0.3
+    land_detect_vz_max_m_s: float = 0.25  # LNDMC_Z_VEL_MAX is 0.5, with a thrust test too
+    land_detect_vxy_max_m_s: float = 1.5  # LNDMC_XY_VEL_MAX
+    land_detect_time_s: float = 1.0  # LNDMC_TRIG_TIME
+    land_detect_thrust_ratio: float = 0.5  # of hover thrust (mean ω² / ω_hover²)
+    hover_rotor_speed_rad_s: float = math.nan  # NaN: use the reference-gap criterion instead
+    land_detect_ref_gap_m: float = 0.3
+    airborne_start: bool = False
+    offboard_blend_rad_s: float = 2.0  # linear bandwidth of the full-state follower's correction
+    offboard_entry_blend: bool = True  # False: first full-state setpoint applies directly
+    smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
+
+    @property
+    def max_accel_z_m_s2(self) -> float:
+        return min(self.max_accel_up_m_s2, self.max_accel_down_m_s2)
+
+
+_SMOOTH = "smooth"
+_FOLLOW = "follow"
+
+
+class Commander:
+    """One vehicle's state machine. Call ``step`` once per control step (after feeding it the
+    commands and setpoints that arrived); it returns the reference to track."""
+
+    def __init__(self, config: CommanderConfig = CommanderConfig()):
+        self._cfg = config
+        self._armed = False
+        self._mode = FlightMode.HOLD
+        self._on_ground = True
+        self._initialised = False
+        self._control_active = False
+        self._home_ned: np.ndarray | None = None
+        self._events: list[CommanderEvent] = []
+        self._timeline = SetpointTimeline()
+        self._ref = Reference()
+        self._ref_time_us = 0
+        self._last_position = np.zeros(3)  # from the last estimate seen (for commands between steps)
+        self._ground_z_m = 0.0  # NED z where the vehicle last stood (armed or landed)
+        self._smooth = SmoothTarget(3, config.smoothing)
+        self._yaw_smooth = SmoothTarget(1, config.smoothing, wrap=True)
+        blend = dataclasses.replace(config.smoothing, bandwidth_rad_s=config.offboard_blend_rad_s)
+        self._follow = FullStateFollower(3, blend)
+        self._follow.set_limits(
+            [config.max_speed_xy_m_s, config.max_speed_xy_m_s, min(config.max_speed_up_m_s, config.max_speed_down_m_s)],
+            [config.max_accel_m_s2, config.max_accel_m_s2, config.max_accel_z_m_s2],
+            config.max_jerk_m_s3,
+        )
+        self._yaw_follow = FullStateFollower(1, blend, wrap=True)
+        self._yaw_follow.set_limits(config.yaw_rate_max_rad_s, config.yaw_accel_max_rad_s2, config.yaw_jerk_max_rad_s3)
+        self._trans_gen: str | None = None
+        self._yaw_gen: str | None = None
+        self._offboard_seq: int | None = None
+        self._offboard_entry = False
+        self._armed_time_us = 0
+        self._took_off = False
+        self._landed_time_us = 0
+        self._land_candidate_since_us: int | None = None
+        self._takeoff_rel_alt_m = config.takeoff_alt_m
+        self._takeoff_target = np.full(3, math.nan)
+        self._hold_target: np.ndarray | None = None
+        self._hold_yaw = math.nan
+        self._failsafe = False
+
+    # ================================================================== status
+    @property
+    def config(self) -> CommanderConfig:
+        return self._cfg
+
+    @property
+    def armed(self) -> bool:
+        return self._armed
+
+    @property
+    def mode(self) -> FlightMode:
+        return self._mode
+
+    @property
+    def on_ground(self) -> bool:
+        return self._on_ground
+
+    @property
+    def landed_state(self) -> LandedState:
+        if self._on_ground:
+            return LandedState.ON_GROUND
+        if self._mode is FlightMode.TAKEOFF:
+            return LandedState.TAKEOFF
+        if self._mode is FlightMode.LAND:
+            return LandedState.LANDING
+        return LandedState.IN_AIR
+
+    @property
+    def failsafe_active(self) -> bool:
+        """An automatic failsafe (offboard loss) chose the mode; cleared by the operator's next
+        mode change, takeoff or arming (HEARTBEAT system_status CRITICAL while set, as PX4)."""
+        return self._failsafe
+
+    @property
+    def output_mode(self) -> OutputMode:
+        if not self._armed:
+            return OutputMode.STOPPED
+        return OutputMode.CONTROL if self._control_active else OutputMode.IDLE
+
+    @property
+    def home_position_ned_m(self) -> np.ndarray | None:
+        return None if self._home_ned is None else self._home_ned.copy()
+
+    @property
+    def reference(self) -> Reference:
+        """The last reference (the commander's own object, overwritten by each ``step``)."""
+        return self._ref
+
+    @property
+    def timeline(self) -> SetpointTimeline:
+        return self._timeline
+
+    def drain_events(self) -> list[CommanderEvent]:
+        events, self._events = self._events, []
+        return events
+
+    # ================================================================== commands
+    def initialise(self, now_us: int, estimate: Estimate) -> None:
+        """Landed state at start-up: in the air if configured so or if the rotors already turn
+        near hover (a scenario that starts airborne). Called by the first ``step`` if not before."""
+        self._initialised = True
+        self._remember(estimate)
+        airborne = self._starts_airborne(estimate)
+        self._on_ground = not airborne
+        self._reset_reference(now_us, estimate, keep_velocity=airborne)
+
+    def prearm_check(self, now_us: int, estimate: Estimate, force: bool = False) -> tuple[bool, str]:
+        """The arming checks without arming (SYS_STATUS PREARM_CHECK, MAVSDK's is_armable)."""
+        if not estimate.valid(now_us, self._max_age_us):
+            return False, "Arming denied: estimate not fresh"
+        in_air = not (self._on_ground if self._initialised else not self._starts_airborne(estimate))
+        if in_air and not (force or self._cfg.airborne_start):
+            return False, "Arming denied: in air (force to arm)"
+        if not force:
+            tilt = _tilt_rad(estimate.quaternion)
+            if tilt > self._cfg.arm_max_tilt_rad:
+                return False, f"Arming denied: tilt {math.degrees(tilt):.0f} deg"
+        if self._mode is FlightMode.LAND and not in_air:
+            return False, "Arming denied: Land mode"
+        if self._mode is FlightMode.OFFBOARD and not self._offboard_fresh(now_us):
+            return False, "Arming denied: no offboard setpoints"
+        return True, ""
+
+    def arm(self, now_us: int, estimate: Estimate, force: bool = False) -> tuple[bool, str]:
+        """MAV_CMD_COMPONENT_ARM_DISARM param1 = 1 (``force``: param2 = 21196)."""
+        if self._armed:
+            return True, "already armed"
+        ok, reason = self.prearm_check(now_us, estimate, force)
+        if not ok:
+            return False, reason
+        if not self._initialised:
+            self.initialise(now_us, estimate)
+        self._remember(estimate)
+        in_air = not self._on_ground
+        self._armed = True
+        self._failsafe = False
+        self._armed_time_us = now_us
+        self._took_off = in_air
+        self._land_candidate_since_us = None
+        self._home_ned = np.array(estimate.position_ned_m, dtype=float)
+        self._ground_z_m = float(estimate.position_ned_m[2])
+        self._emit(now_us, EventKind.ARMED, "Armed" + (" in air" if in_air else ""), Severity.INFO)
+        if in_air:
+            self._start_control(now_us, estimate, keep_velocity=True)
+        else:
+            self._reset_reference(now_us, estimate, keep_velocity=False)
+        return True, ""
+
+    def disarm(self, now_us: int, force: bool = False) -> tuple[bool, str]:
+        if not self._armed:
+            return True, "already disarmed"
+        if not self._on_ground and not force:
+            return False, "Disarming denied: not landed"
+        self._disarm(now_us, EventKind.DISARMED, "Disarmed" + ("" if self._on_ground else " in air (forced)"),
+                     Severity.INFO if self._on_ground else Severity.WARNING)
+        return True, ""
+
+    def set_mode(self, mode: FlightMode, now_us: int, estimate: Estimate) -> tuple[bool, str]:
+        """A mode change asked by the ground station (SET_MODE, MAV_CMD_DO_SET_MODE)."""
+        if mode is self._mode:
+            return True, ""
+        if mode is FlightMode.TAKEOFF:
+            return self.takeoff(now_us)
+        if mode is FlightMode.OFFBOARD and not self._offboard_fresh(now_us):
+            return False, "Offboard denied: stream setpoints first"
+        if self._armed and not estimate.valid(now_us, self._max_age_us):
+            return False, f"{mode.display_name} denied: estimate not fresh"
+        self._failsafe = False  # the operator took over
+        self._enter_mode(mode, now_us)
+        return True, ""
+
+    def takeoff(
+        self, now_us: int, altitude_amsl_m: float = math.nan, home_alt_amsl_m: float = math.nan
+    ) -> tuple[bool, str]:
+        """MAV_CMD_NAV_TAKEOFF: param7 = AMSL altitude (QGC) or NaN (MAVSDK: MIS_TAKEOFF_ALT
+        above home). Accepted while disarmed; the climb starts when armed."""
+        if math.isfinite(altitude_amsl_m):
+            if not math.isfinite(home_alt_amsl_m):
+                return False, "Takeoff denied: home altitude unknown"
+            rel = altitude_amsl_m - home_alt_amsl_m
+        else:
+            rel = self._cfg.takeoff_alt_m
+        if not rel > 0.0:
+            return False, f"Takeoff denied: altitude {rel:.1f} m above home"
+        self._takeoff_rel_alt_m = rel
+        if not self._on_ground:
+            base = self._home_ned if self._home_ned is not None else self._last_position
+            self._takeoff_target = np.array([self._ref.position_ned_m[0], self._ref.position_ned_m[1], base[2] - rel])
+        self._failsafe = False
+        self._enter_mode(FlightMode.TAKEOFF, now_us)
+        return True, ""
+
+    def land(self, now_us: int, estimate: Estimate) -> tuple[bool, str]:
+        """MAV_CMD_NAV_LAND (at the current position)."""
+        if self._mode is FlightMode.LAND:
+            return True, ""
+        return self.set_mode(FlightMode.LAND, now_us, estimate)
+
+    def reposition(self, now_us: int, position_ned_m: np.ndarray, yaw_rad: float = math.nan) -> tuple[bool, str]:
+        """MAV_CMD_DO_REPOSITION, already converted to local NED by the caller: fly to the point
+        in Hold (PX4 does the same). NaN components keep the current reference value."""
+        if not self._armed or self._on_ground:
+            return False, "Reposition denied: not flying"
+        target = np.where(np.isfinite(position_ned_m), position_ned_m, self._ref.position_ned_m).astype(float)
+        if self._mode is not FlightMode.HOLD:
+            self._enter_mode(FlightMode.HOLD, now_us, hold_target=target, hold_yaw=yaw_rad)
+        else:
+            self._hold_target, self._hold_yaw = target, yaw_rad
+            self._configure_mode()
+        return True, ""
+
+    def offboard_setpoint(
+        self, setpoint: OffboardSetpoint, now_us: int, apply_time_us: int | None = None
+    ) -> tuple[bool, str]:
+        """Queue a parsed setpoint; ``apply_time_us`` (scripted sessions) defaults to now."""
+        result = self._timeline.push(setpoint, now_us if apply_time_us is None else apply_time_us, now_us)
+        self._timeline.current(now_us)  # drop superseded ones even while not in Offboard
+        return result
+
+    # ================================================================== the step
+    def step(self, now_us: int, estimate: Estimate) -> Reference:
+        if not self._initialised:
+            self.initialise(now_us, estimate)
+        self._remember(estimate)
+        cfg = self._cfg
+
+        if self._armed and self._mode is FlightMode.OFFBOARD and not self._offboard_fresh(now_us):
+            self._emit(now_us, EventKind.OFFBOARD_LOST,
+                       f"Offboard lost: switching to {cfg.offboard_loss_mode.display_name}", Severity.WARNING)
+            self._failsafe = True
+            self._enter_mode(cfg.offboard_loss_mode, now_us)
+
+        if not self._armed:
+            if not self._on_ground:
+                self._detect_landing(now_us, estimate)
+            self._reset_reference(now_us, estimate, keep_velocity=False)
+            return self._ref
+
+        if self._on_ground:
+            if self._mode is FlightMode.TAKEOFF:
+                self._start_takeoff(now_us, estimate)
+            elif self._mode is FlightMode.OFFBOARD:
+                if not self._control_active:
+                    self._start_control(now_us, estimate, keep_velocity=False)
+                self._run_generators(now_us)
+                if estimate.position_ned_m[2] < self._ground_z_m - cfg.liftoff_height_m:
+                    self._on_ground = False
+                    self._took_off = True
+                    self._emit(now_us, EventKind.LIFTOFF, "Takeoff detected", Severity.INFO)
+                else:
+                    self._auto_disarm(now_us)
+                return self._ref
+            else:
+                self._control_active = False
+                self._reset_reference(now_us, estimate, keep_velocity=False)
+                self._auto_disarm(now_us)
+                return self._ref
+
+        self._run_generators(now_us)
+        if self._mode is FlightMode.TAKEOFF:
+            if abs(estimate.position_ned_m[2] - self._takeoff_target[2]) <= cfg.takeoff_alt_acceptance_m:
+                self._emit(now_us, EventKind.TAKEOFF_COMPLETE, "Takeoff complete", Severity.INFO)
+                self._enter_mode(FlightMode.HOLD, now_us, hold_target=self._takeoff_target.copy())
+        elif self._detect_landing(now_us, estimate):
+            self._auto_disarm(now_us)
+        return self._ref
+
+    # ================================================================== internals
+    @property
+    def _max_age_us(self) -> int:
+        return int(round(self._cfg.estimate_max_age_s * 1e6))
+
+    def _emit(self, now_us: int, kind: EventKind, text: str, severity: Severity) -> None:
+        self._events.append(CommanderEvent(now_us, kind, text[:50], severity))
+
+    def _remember(self, estimate: Estimate) -> None:
+        self._last_position[:] = estimate.position_ned_m
+
+    def _starts_airborne(self, estimate: Estimate) -> bool:
+        ratio = self._thrust_ratio(estimate)
+        return self._cfg.airborne_start or (
+            ratio is not None and estimate.last_rpm_us >= 0 and ratio > self._cfg.land_detect_thrust_ratio
+        )
+
+    def _thrust_ratio(self, estimate: Estimate) -> float | None:
+        wh = self._cfg.hover_rotor_speed_rad_s
+        if not (math.isfinite(wh) and wh > 0.0):
+            return None
+        w = np.asarray(estimate.rotor_speed_rad_s, dtype=float)
+        return float(np.mean(w * w)) / (wh * wh)
+
+    def _offboard_fresh(self, now_us: int) -> bool:
+        age = self._timeline.age_us(now_us)
+        return age is not None and age <= int(round(self._cfg.offboard_loss_timeout_s * 1e6))
+
+    def _disarm(self, now_us: int, kind: EventKind, text: str, severity: Severity) -> None:
+        self._armed = False
+        self._failsafe = False
+        self._control_active = False
+        self._land_candidate_since_us = None
+        self._emit(now_us, kind, text, severity)
+
+    def _auto_disarm(self, now_us: int) -> None:
+        cfg = self._cfg
+        if self._took_off:
+            if cfg.disarm_after_land_s > 0.0 and now_us - self._landed_time_us >= cfg.disarm_after_land_s * 1e6:
+                self._disarm(now_us, EventKind.AUTO_DISARMED, "Disarmed by landing", Severity.INFO)
+        elif cfg.disarm_preflight_s > 0.0 and now_us - self._armed_time_us >= cfg.disarm_preflight_s * 1e6:
+            self._disarm(now_us, EventKind.AUTO_DISARMED, "Disarmed: no takeoff", Severity.INFO)
+
+    def _detect_landing(self, now_us: int, estimate: Estimate) -> bool:
+        """Land detector (see module docstring). True when landing was detected this step."""
+        cfg = self._cfg
+        v = estimate.velocity_ned_m_s
+        ratio = self._thrust_ratio(estimate)
+        if ratio is not None:
+            low_thrust = ratio < cfg.land_detect_thrust_ratio
+        else:
+            low_thrust = self._armed and self._ref.position_ned_m[2] > estimate.position_ned_m[2] + cfg.land_detect_ref_gap_m
+        candidate = (
+            abs(v[2]) < cfg.land_detect_vz_max_m_s
+            and math.hypot(v[0], v[1]) < cfg.land_detect_vxy_max_m_s
+            and low_thrust
+        )
+        if not candidate:
+            self._land_candidate_since_us = None
+            return False
+        if self._land_candidate_since_us is None:
+            self._land_candidate_since_us = now_us
+        if now_us - self._land_candidate_since_us < cfg.land_detect_time_s * 1e6:
+            return False
+        self._on_ground = True
+        self._control_active = False
+        self._ground_z_m = float(estimate.position_ned_m[2])
+        self._landed_time_us = now_us
+        self._land_candidate_since_us = None
+        self._emit(now_us, EventKind.LANDED, "Landing detected", Severity.INFO)
+        self._reset_reference(now_us, estimate, keep_velocity=False)
+        return True
+
+    def _reset_reference(self, now_us: int, estimate: Estimate, keep_velocity: bool) -> None:
+        """Reference = the vehicle's state (control not running, or starting from scratch)."""
+        ref = self._ref
+        ref.position_ned_m[:] = estimate.position_ned_m
+        ref.velocity_ned_m_s[:] = estimate.velocity_ned_m_s if keep_velocity else 0.0
+        ref.accel_ned_m_s2[:] = 0.0
+        ref.yaw_rad = float(estimate.euler_rad[2])
+        ref.yaw_rate_rad_s = 0.0
+        ref.yaw_accel_rad_s2 = 0.0
+        self._ref_time_us = now_us
+        self._trans_gen = None
+        self._yaw_gen = None
+
+    def _start_control(self, now_us: int, estimate: Estimate, keep_velocity: bool) -> None:
+        self._reset_reference(now_us, estimate, keep_velocity)
+        self._control_active = True
+        self._land_candidate_since_us = None
+        self._configure_mode()
+
+    def _start_takeoff(self, now_us: int, estimate: Estimate) -> None:
+        home = self._home_ned if self._home_ned is not None else np.array(estimate.position_ned_m, dtype=float)
+        p = estimate.position_ned_m
+        self._takeoff_target = np.array([p[0], p[1], home[2] - self._takeoff_rel_alt_m])
+        self._on_ground = False
+        self._took_off = True
+        self._start_control(now_us, estimate, keep_velocity=False)
+        self._emit(now_us, EventKind.TAKEOFF_STARTED, f"Takeoff to {self._takeoff_rel_alt_m:.1f} m", Severity.INFO)
+
+    def _enter_mode(
+        self, mode: FlightMode, now_us: int, hold_target: np.ndarray | None = None, hold_yaw: float = math.nan
+    ) -> None:
+        changed = mode is not self._mode
+        self._mode = mode
+        self._hold_target = hold_target
+        self._hold_yaw = hold_yaw
+        if mode is FlightMode.OFFBOARD:
+            self._offboard_seq = None
+            self._offboard_entry = True
+        if changed:
+            self._emit(now_us, EventKind.MODE_CHANGED, f"Mode: {mode.display_name}", Severity.INFO)
+        if self._control_active:
+            self._configure_mode()
+
+    # ---------------------------------------------------------------- generators
+    def _use_smooth(self) -> SmoothTarget:
+        """Make the smoother the translational generator, starting from the last reference."""
+        if self._trans_gen != _SMOOTH:
+            r = self._ref
+            self._smooth.reset(r.position_ned_m, r.velocity_ned_m_s, r.accel_ned_m_s2)
+            self._trans_gen = _SMOOTH
+        return self._smooth
+
+    def _use_yaw_smooth(self) -> SmoothTarget:
+        if self._yaw_gen != _SMOOTH:
+            r = self._ref
+            self._yaw_smooth.reset([r.yaw_rad], [r.yaw_rate_rad_s], [r.yaw_accel_rad_s2])
+            self._yaw_gen = _SMOOTH
+        return self._yaw_smooth
+
+    def _set_limits(self, xy_speed: float, up_speed: float, down_speed: float) -> None:
+        cfg = self._cfg
+        self._smooth.set_limits(
+            [xy_speed, xy_speed, down_speed],
+            [cfg.max_accel_m_s2, cfg.max_accel_m_s2, cfg.max_accel_z_m_s2],
+            cfg.max_jerk_m_s3,
+            speed_min_m_s=[-xy_speed, -xy_speed, -up_speed],
+        )
+        self._yaw_smooth.set_limits(cfg.yaw_rate_max_rad_s, cfg.yaw_accel_max_rad_s2, cfg.yaw_jerk_max_rad_s3)
+
+    def _configure_mode(self) -> None:
+        """Targets and limits of the active mode's generators (state carried over)."""
+        cfg, mode = self._cfg, self._mode
+        if mode is FlightMode.OFFBOARD:
+            self._offboard_seq = None  # (re)configured from the next applied setpoint
+            return
+        smooth, yaw = self._use_smooth(), self._use_yaw_smooth()
+        if mode is FlightMode.TAKEOFF:
+            self._set_limits(cfg.cruise_speed_m_s, cfg.takeoff_speed_m_s, cfg.max_speed_down_m_s)
+            smooth.set_position_target(self._takeoff_target)
+        elif mode is FlightMode.LAND:
+            self._set_limits(cfg.cruise_speed_m_s, cfg.max_speed_up_m_s, cfg.land_speed_m_s)
+            smooth.set_velocity_target([0.0, 0.0, cfg.land_speed_m_s])
+        else:  # HOLD, POSCTL: brake and hold, or fly to a hold target
+            self._set_limits(cfg.cruise_speed_m_s, cfg.max_speed_up_m_s, cfg.max_speed_down_m_s)
+            if self._hold_target is not None:
+                smooth.set_position_target(self._hold_target)
+            else:
+                smooth.set_velocity_target([0.0, 0.0, 0.0])
+        if math.isfinite(self._hold_yaw) and mode is FlightMode.HOLD:
+            yaw.set_position_target([self._hold_yaw])
+        else:
+            yaw.set_velocity_target([0.0])
+
+    def _apply_offboard(self, now_us: int) -> None:
+        timed = self._timeline.current(now_us)
+        if timed is None or timed.sequence == self._offboard_seq:
+            return
+        self._offboard_seq = timed.sequence
+        cfg, sp = self._cfg, timed.setpoint
+        blend = cfg.offboard_entry_blend or not self._offboard_entry
+        self._offboard_entry = False
+        r = self._ref
+        if sp.kind is SetpointKind.FULL_STATE:
+            if self._trans_gen != _FOLLOW:
+                self._follow.reset(r.position_ned_m, r.velocity_ned_m_s, r.accel_ned_m_s2, self._ref_time_us)
+                self._trans_gen = _FOLLOW
+            self._follow.set_setpoint(sp.position_ned_m, sp.velocity_ned_m_s, sp.accel_ned_m_s2,
+                                      timed.apply_time_us, now_us, blend)
+        else:
+            smooth = self._use_smooth()
+            self._set_limits(cfg.max_speed_xy_m_s, cfg.max_speed_up_m_s, cfg.max_speed_down_m_s)
+            if sp.kind is SetpointKind.POSITION:
+                smooth.set_position_target(sp.position_ned_m)
+            else:
+                smooth.set_velocity_target(sp.velocity_ned_m_s)
+        if sp.uses_yaw and sp.uses_yaw_rate:
+            if self._yaw_gen != _FOLLOW:
+                self._yaw_follow.reset([r.yaw_rad], [r.yaw_rate_rad_s], [r.yaw_accel_rad_s2], self._ref_time_us)
+                self._yaw_gen = _FOLLOW
+            self._yaw_follow.set_setpoint([sp.yaw_rad], [sp.yaw_rate_rad_s], [0.0], timed.apply_time_us, now_us, blend)
+        else:
+            yaw = self._use_yaw_smooth()
+            if sp.uses_yaw:
+                yaw.set_position_target([sp.yaw_rad])
+            else:  # yaw rate, or neither: PX4 then holds the current heading
+                yaw.set_velocity_target([sp.yaw_rate_rad_s if sp.uses_yaw_rate else 0.0])
+
+    def _run_generators(self, now_us: int) -> None:
+        if self._mode is FlightMode.OFFBOARD:
+            self._apply_offboard(now_us)
+        if self._trans_gen is None or self._yaw_gen is None:
+            self._configure_mode()
+            if self._trans_gen is None or self._yaw_gen is None:  # offboard without a setpoint yet
+                self._use_smooth().set_velocity_target([0.0, 0.0, 0.0])
+                self._use_yaw_smooth().set_velocity_target([0.0])
+        dt_s = (now_us - self._ref_time_us) * 1e-6
+        ref = self._ref
+        if self._trans_gen == _FOLLOW:
+            p, v, a = self._follow.step(now_us)
+        else:
+            self._smooth.step(dt_s)
+            p, v, a = self._smooth.position, self._smooth.velocity, self._smooth.acceleration
+        ref.position_ned_m[:] = p
+        ref.velocity_ned_m_s[:] = v
+        ref.accel_ned_m_s2[:] = a
+        if self._yaw_gen == _FOLLOW:
+            yp, yv, ya = self._yaw_follow.step(now_us)
+            ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_accel_rad_s2 = float(yp[0]), float(yv[0]), float(ya[0])
+        else:
+            self._yaw_smooth.step(dt_s)
+            ref.yaw_rad = self._yaw_smooth.position[0]
+            ref.yaw_rate_rad_s = self._yaw_smooth.velocity[0]
+            ref.yaw_accel_rad_s2 = self._yaw_smooth.acceleration[0]
+        self._ref_time_us = now_us
+
+
+def _tilt_rad(q: np.ndarray) -> float:
+    """Angle between body z and NED z: cos(tilt) = 1 − 2(q_x² + q_y²) for q = [w, x, y, z]."""
+    c = 1.0 - 2.0 * (float(q[1]) ** 2 + float(q[2]) ** 2)
+    return math.acos(max(-1.0, min(1.0, c)))

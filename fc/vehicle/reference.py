@@ -1,0 +1,393 @@
+"""Reference generators that keep P_r, V_r = Ṗ_r and A_r = P̈_r continuous.
+
+Why: the paper's terminal sliding surface s = e + Λ sig(ė)^γ and its equivalent control
+v_eq = ÿ_r − … consume the reference and its first two derivatives directly. A jump in P_r or
+V_r kicks s; a jump in A_r goes straight into the thrust command. Every generator here therefore
+moves a (p, v, a) state with a bounded jerk, starting from whatever state the previous flight
+mode left, so mode switches are continuous by construction.
+
+Two generators:
+
+* ``SmoothTarget`` — per axis, a cascade of three saturated loops on a triple integrator
+  (position → velocity command → acceleration command → jerk), used for the PX4-like modes
+  (Hold, Takeoff, Land, offboard position or velocity setpoints). Exact constant-jerk
+  integration over each step. See the class docstring for the law and its guarantees.
+* ``FullStateFollower`` — for offboard setpoints that carry p, v and a (a ground station
+  streaming an analytic trajectory): the setpoint extrapolated to now, plus a jerk-limited
+  correction (a ``SmoothTarget`` driven to zero) that absorbs the mismatch between the old
+  extrapolation and a new setpoint.
+
+Both optionally wrap one coordinate (heading): the internal state is unwrapped (continuous), the
+errors are taken the shortest way round, and outputs are wrapped to [−π, π).
+
+Time is always the FC's clock in µs (simulated time in lockstep); nothing here reads a clock.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from sitl_common.rotations import wrap_pi
+
+_TWO_PI = 2.0 * math.pi
+# Share of the jerk loop's initial rate Ka·A the braking curves count on (the loop's rate decays
+# as a approaches a_cmd; 0.5 removed all overshoot in a randomised sweep of limits and steps).
+_JERK_LOOP_SHARE = 0.5
+
+
+@dataclass(frozen=True)
+class SmoothingConfig:
+    """Shape of ``SmoothTarget``'s linear regime and its braking margin.
+
+    In the linear regime (small errors, no limit active) the cascade is a linear 3rd-order filter
+    with real poles −α, −β, −β (β = ``bandwidth_rad_s``, α = ``accel_pole_ratio``·β): all poles
+    real and no zeros, so a small step response is monotone (the impulse response is a
+    convolution of decaying exponentials, hence ≥ 0): no overshoot.
+    """
+
+    bandwidth_rad_s: float = 2.0
+    accel_pole_ratio: float = 4.0
+    # Fraction of the acceleration/jerk limits assumed when computing how fast the reference may
+    # still approach its target (braking curve): the inner loops lag slightly, the margin absorbs it.
+    brake_margin: float = 0.8
+
+    def gains(self) -> tuple[float, float, float]:
+        """(Kp [1/s], Kv [1/s], Ka [1/s]) placing the linear cascade's poles at −α, −β, −β.
+
+        Characteristic polynomial s³ + Ka s² + Ka Kv s + Ka Kv Kp = (s + α)(s + β)².
+        """
+        b = self.bandwidth_rad_s
+        a = self.accel_pole_ratio * b
+        ka = a + 2.0 * b
+        kv = (2.0 * a * b + b * b) / ka
+        kp = a * b * b / (ka * kv)
+        return kp, kv, ka
+
+
+def braking_speed_m_s(distance_m: float, accel_m_s2: float, jerk_m_s3: float) -> float:
+    """Largest speed from which a jerk-limited stop (|a| ≤ A, |j| ≤ J, starting at a = 0) ends
+    within ``distance_m``. Inverse of d(v) = v²/(2A) + vA/(2J) (trapezoidal acceleration, when
+    v ≥ A²/J) or d(v) = v^{3/2}/√J (triangular, below)."""
+    d = max(distance_m, 0.0)
+    A, J = accel_m_s2, jerk_m_s3
+    if d >= A * A * A / (J * J):
+        k = A * A / (2.0 * J)
+        return -k + math.sqrt(k * k + 2.0 * A * d)
+    return (d * d * J) ** (1.0 / 3.0)
+
+
+class SmoothTarget:
+    """Jerk-limited (p, v, a) reference per axis, moving toward a position or a velocity target.
+
+    Per axis, each step (m = ``brake_margin``, J_b = m·min(J, ½·Ka·A) the jerk the braking
+    curves count on — never more than the jerk loop delivers):
+
+    1. position axes: e = p* − p; e_r = e minus the distance covered while a is jerked back to 0
+       (t_r = |a|/J_b); v_cmd = sign(e)·min(Kp|e|, v_brake(|e_r|)), where v_brake is the speed
+       from which a jerk-limited stop (m·A, J_b) ends exactly at the target. Using e_r makes a
+       reference that is still accelerating toward the target brake in time. Velocity axes:
+       v_cmd = v*. Then v_cmd is clipped to [v_lo, v_hi].
+    2. e_v = v_cmd − v, a_cmd = sign(e_v)·min(Kv|e_v|, √(2 J_b |e_v|)) clipped to ±A (√ law: the
+       acceleration can still be brought to zero before the velocity error changes sign).
+    3. j = clip(Ka (a_cmd − a), ±J), further limited so that |a| ≤ A at the end of the step.
+    4. exact constant-jerk integration: p += v dt + a dt²/2 + j dt³/6, v += a dt + j dt²/2,
+       a += j dt.
+
+    Guarantees per step (by construction, tested): |Δa| ≤ J·dt; |Δv| ≤ A·dt (a is linear in
+    the step and bounded by A at both ends); |Δp| ≤ max|v|·dt. |v| exceeds the speed limit only
+    by the lag of the jerk loop (< 2 % in a randomised sweep of limits, steps and dt ≤ 50 ms),
+    a step from rest does not overshoot (same sweep: < 2e-5 of the step), and a change of target
+    or limits never makes p, v or a jump. Axes are independent (per-axis limits, as PX4's
+    separate horizontal and vertical limits; a diagonal move is not forced onto a straight line).
+    A state that starts beyond what the limits can stop (e.g. a large acceleration with a small
+    jerk limit) overshoots as little as the limits allow and comes back.
+    """
+
+    def __init__(self, n_axes: int, config: SmoothingConfig = SmoothingConfig(), wrap: bool = False):
+        self._n = n_axes
+        self._kp, self._kv, self._ka = config.gains()
+        self._margin = config.brake_margin
+        self._wrap = wrap
+        self._p = [0.0] * n_axes  # unwrapped when wrap=True
+        self._v = [0.0] * n_axes
+        self._a = [0.0] * n_axes
+        self._target_p = [math.nan] * n_axes  # NaN → velocity target on that axis
+        self._target_v = [0.0] * n_axes
+        self._v_lo = [-1.0] * n_axes
+        self._v_hi = [1.0] * n_axes
+        self._a_max = [1.0] * n_axes
+        self._j_max = [1.0] * n_axes
+
+    # ------------------------------------------------------------------ configuration
+    def set_limits(
+        self,
+        speed_max_m_s: Sequence[float] | float,
+        accel_max_m_s2: Sequence[float] | float,
+        jerk_max_m_s3: Sequence[float] | float,
+        speed_min_m_s: Sequence[float] | float | None = None,
+    ) -> None:
+        """Per-axis limits. ``speed_min_m_s`` (≤ 0) defaults to −``speed_max_m_s``: NED z uses it
+        for different climb and descent speeds. Changing limits in motion is continuous: an
+        over-speed state decelerates at the new limits."""
+        hi = self._per_axis(speed_max_m_s)
+        lo = [-h for h in hi] if speed_min_m_s is None else self._per_axis(speed_min_m_s)
+        a = self._per_axis(accel_max_m_s2)
+        j = self._per_axis(jerk_max_m_s3)
+        for i in range(self._n):
+            if not (hi[i] >= 0.0 >= lo[i] and a[i] > 0.0 and j[i] > 0.0):
+                raise ValueError(f"invalid limits on axis {i}: v [{lo[i]}, {hi[i]}], a {a[i]}, j {j[i]}")
+        self._v_hi, self._v_lo, self._a_max, self._j_max = hi, lo, a, j
+
+    def reset(self, p: Sequence[float], v: Sequence[float], a: Sequence[float]) -> None:
+        """Start from an arbitrary state (the previous mode's reference) — continuity."""
+        self._p = [float(x) for x in p]
+        self._v = [float(x) for x in v]
+        self._a = [float(x) for x in a]
+
+    def set_position_target(self, p: Sequence[float]) -> None:
+        """Position target; a NaN component turns that axis into a velocity target of 0 (brake)."""
+        for i, x in enumerate(p):
+            self._target_p[i] = float(x)
+            self._target_v[i] = 0.0
+
+    def set_velocity_target(self, v: Sequence[float]) -> None:
+        for i, x in enumerate(v):
+            self._target_p[i] = math.nan
+            self._target_v[i] = float(x)
+
+    def set_axis_targets(self, p: Sequence[float], v: Sequence[float]) -> None:
+        """Mixed targets: axes with a finite position target track it, the others track v."""
+        for i in range(self._n):
+            self._target_p[i] = float(p[i])
+            self._target_v[i] = 0.0 if math.isfinite(p[i]) else float(v[i])
+
+    # ------------------------------------------------------------------ state
+    @property
+    def position(self) -> list[float]:
+        """Position (wrapped to [−π, π) for a wrapping generator)."""
+        return [wrap_pi(x) for x in self._p] if self._wrap else list(self._p)
+
+    @property
+    def velocity(self) -> list[float]:
+        return list(self._v)
+
+    @property
+    def acceleration(self) -> list[float]:
+        return list(self._a)
+
+    def settled(self, position_tol: float, speed_tol: float) -> bool:
+        """Every position axis within ``position_tol`` of its target and |v| below ``speed_tol``."""
+        for i in range(self._n):
+            t = self._target_p[i]
+            if math.isfinite(t) and abs(self._error(t, self._p[i])) > position_tol:
+                return False
+            if abs(self._v[i]) > speed_tol:
+                return False
+        return True
+
+    # ------------------------------------------------------------------ dynamics
+    def step(self, dt_s: float) -> None:
+        if dt_s <= 0.0:
+            return
+        kp, kv, ka, m = self._kp, self._kv, self._ka, self._margin
+        for i in range(self._n):
+            p, v, a = self._p[i], self._v[i], self._a[i]
+            A, J = self._a_max[i], self._j_max[i]
+            # jerk the braking curves may count on: the limit, scaled by the margin, and never
+            # more than the jerk loop delivers (Ka·|a_cmd − a| shrinks as a nears a_cmd)
+            jb = m * min(J, _JERK_LOOP_SHARE * ka * A)
+            t = self._target_p[i]
+            if math.isfinite(t):
+                e = self._error(t, p)
+                # distance still covered while a is jerked back to zero: the braking curve must
+                # start from the state *after* that ramp, or a reference that is still
+                # accelerating toward the target brakes too late and overshoots
+                t_r = abs(a) / jb
+                e_r = e - (v * t_r + 0.5 * a * t_r * t_r - math.copysign(jb, a) * t_r**3 / 6.0)
+                if e_r * e <= 0.0:
+                    e_r = 0.0
+                v_brake = braking_speed_m_s(abs(e_r), m * A, jb)
+                v_cmd = math.copysign(min(kp * abs(e), v_brake), e)
+            else:
+                v_cmd = self._target_v[i]
+            v_cmd = min(max(v_cmd, self._v_lo[i]), self._v_hi[i])
+            ev = v_cmd - v
+            a_cmd = math.copysign(min(kv * abs(ev), math.sqrt(2.0 * jb * abs(ev))), ev)
+            a_cmd = min(max(a_cmd, -A), A)
+            j = min(max(ka * (a_cmd - a), -J), J)
+            # keep |a| ≤ A at the end of the step (the loop above only aims at it)
+            j = min(max(j, (-A - a) / dt_s), (A - a) / dt_s)
+            dt2 = dt_s * dt_s
+            self._p[i] = p + v * dt_s + 0.5 * a * dt2 + j * dt2 * dt_s / 6.0
+            self._v[i] = v + a * dt_s + 0.5 * j * dt2
+            self._a[i] = min(max(a + j * dt_s, -A), A)
+        if self._wrap:
+            # keep the unwrapped state bounded without changing the angle (a 2π shift of p is
+            # invisible in the wrapped output and in v, a)
+            for i in range(self._n):
+                if abs(self._p[i]) > 8.0 * math.pi:
+                    self._p[i] = wrap_pi(self._p[i])
+
+    # ------------------------------------------------------------------ helpers
+    def _error(self, target: float, p: float) -> float:
+        return wrap_pi(target - p) if self._wrap else target - p
+
+    def _per_axis(self, x: Sequence[float] | float) -> list[float]:
+        if isinstance(x, (int, float)):
+            return [float(x)] * self._n
+        out = [float(v) for v in x]
+        if len(out) != self._n:
+            raise ValueError(f"expected {self._n} values, got {len(out)}")
+        return out
+
+
+class FullStateFollower:
+    """Follows setpoints that carry position, velocity and acceleration.
+
+    Reference = s(t) + c(t): s(t) = (p + v τ + a τ²/2, v + a τ, a), τ = t − t_setpoint, is the
+    latest setpoint extrapolated at constant acceleration; c is a correction whose (c, ċ, c̈) is a
+    ``SmoothTarget`` driven to 0 under the correction limits (jerk-limited, no overshoot).
+
+    When a new setpoint arrives at t_c and the switch from the old extrapolation to the new one
+    is one a jerk within the limit could have produced since the last output (δa ≤ J dt,
+    δv ≤ J dt²/2, δp ≤ J dt³/6), the reference switches directly — a densely streamed trajectory is
+    then followed exactly, with no lag. Otherwise the correction restarts from
+    (current reference − s(t_c)) in p, v and a: the reference keeps its P, V and A at that instant (continuous), and the
+    mismatch then decays — within the correction's limits, so even a large one (entering Offboard
+    10 m from the streamed trajectory, or moving) gives a bounded jerk and acceleration.
+
+    Between setpoints the extrapolation also uses the trajectory's jerk, estimated from the last
+    two setpoints (Δa/Δt, clipped to the correction's jerk limit, zero after a gap of more than
+    ``max_jerk_gap_s``): a stream of an analytic trajectory then matches its own extrapolation to
+    O(snap·Δt²), so the correction stays at numerical noise — without it each new setpoint would
+    differ by δa ≈ jΔt, and continuity would turn that into a steady lag of the reference.
+
+    Error of the choice: streamed once per 2 ms control step (scripted runs), consecutive
+    setpoints of a smooth trajectory pass the jerk test, so the reference *is* the streamed
+    trajectory (tested: 1e-9 m). At MAVSDK's 20 Hz each setpoint is off the previous one's
+    extrapolation by about δa ≈ sΔt²/2, δv ≈ sΔt³/6 (s the snap; jerk above the limit adds jΔt):
+    2.4e-4 m/s² on a 3 m circle at 0.5 rad/s. The correction smooths that instead of stepping A_r
+    every 50 ms, at the price of a small systematic lag: measured 3.4e-4 m and 1.1e-4 m/s² on
+    that helix.
+
+    ``blend=False`` applies a setpoint directly (the correction is dropped; P, V, A may jump) —
+    PX4's own behaviour in offboard, and what a scripted scenario with a deliberate initial
+    tracking error (the paper's e_p(0) = [−2, −2, −2] m) needs.
+    """
+
+    def __init__(self, n_axes: int, config: SmoothingConfig = SmoothingConfig(), wrap: bool = False,
+                 max_jerk_gap_s: float = 0.5):
+        self._n = n_axes
+        self._wrap = wrap
+        self._max_jerk_gap_us = int(max_jerk_gap_s * 1e6)
+        self._jerk_max = np.ones(n_axes)
+        self._jerk = np.zeros(n_axes)  # estimated trajectory jerk
+        self._corr = SmoothTarget(n_axes, config)
+        self._corr.set_position_target([0.0] * n_axes)
+        self._corr.set_limits(1.0, 1.0, 1.0)
+        self._sp = np.zeros((3, n_axes))  # p, v, a of the setpoint
+        self._sp_time_us = 0
+        self._corr_time_us = 0
+        self._out_time_us = 0
+        self._has_setpoint = False
+        self._base = np.zeros((3, n_axes))  # state to blend from before the first setpoint
+        self._base_time_us = 0
+
+    @property
+    def has_setpoint(self) -> bool:
+        return self._has_setpoint
+
+    def set_limits(self, speed_max: Sequence[float] | float, accel_max: Sequence[float] | float,
+                   jerk_max: Sequence[float] | float) -> None:
+        """Limits of the correction (not of the streamed trajectory, which is followed as sent);
+        the jerk limit also bounds the estimated trajectory jerk."""
+        self._corr.set_limits(speed_max, accel_max, jerk_max)
+        self._jerk_max = np.broadcast_to(np.asarray(jerk_max, dtype=float), (self._n,)).copy()
+
+    def reset(self, p: Sequence[float], v: Sequence[float], a: Sequence[float], time_us: int) -> None:
+        """Forget the setpoint; the next one blends from this state (extrapolated to its time)."""
+        self._base[0], self._base[1], self._base[2] = p, v, a
+        self._base_time_us = time_us
+        self._has_setpoint = False
+        self._jerk[:] = 0.0
+
+    def set_setpoint(
+        self,
+        p: Sequence[float],
+        v: Sequence[float],
+        a: Sequence[float],
+        setpoint_time_us: int,
+        now_us: int,
+        blend: bool = True,
+    ) -> None:
+        """Adopt a setpoint valid at ``setpoint_time_us``, switching over at ``now_us``."""
+        had_setpoint = self._has_setpoint
+        if had_setpoint:
+            cur = np.array(self._raw(now_us))
+            old = np.array(self._extrapolate(now_us))
+        else:
+            tau = (now_us - self._base_time_us) * 1e-6
+            b = self._base
+            cur = np.array([b[0] + b[1] * tau + 0.5 * b[2] * tau * tau, b[1] + b[2] * tau, b[2]])
+        gap_us = setpoint_time_us - self._sp_time_us
+        if had_setpoint and 0 < gap_us <= self._max_jerk_gap_us:
+            j = (np.asarray(a, dtype=float) - self._sp[2]) / (gap_us * 1e-6)
+            self._jerk = np.clip(j, -self._jerk_max, self._jerk_max)
+        else:
+            self._jerk = np.zeros(self._n)
+        self._sp[0], self._sp[1], self._sp[2] = p, v, a
+        self._sp_time_us = setpoint_time_us
+        self._has_setpoint = True
+        self._corr_time_us = now_us
+        if not blend:
+            self._corr.reset([0.0] * self._n, [0.0] * self._n, [0.0] * self._n)
+            return
+        new = np.array(self._extrapolate(now_us))
+        d = cur - new
+        if self._wrap:
+            d[0] = (d[0] + math.pi) % _TWO_PI - math.pi
+        if had_setpoint and self._consistent(old - new, now_us):
+            return  # a jerk-limited continuation: switch over directly, keep the running correction
+        self._corr.reset(d[0], d[1], d[2])
+
+    def step(self, now_us: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(p, v, a) at ``now_us`` (advances the correction; time must not go backwards)."""
+        p, v, a = self._raw(now_us)
+        self._out_time_us = now_us
+        if self._wrap:
+            p = (p + math.pi) % _TWO_PI - math.pi
+        return p, v, a
+
+    def _consistent(self, mismatch: np.ndarray, now_us: int) -> bool:
+        """Could the switch from the old to the new extrapolation have come from a jerk within
+        the limit since the last output? (δa ≤ J dt, δv ≤ J dt²/2, δp ≤ J dt³/6 per axis.)"""
+        dt = (now_us - self._out_time_us) * 1e-6
+        if dt <= 0.0:
+            return False
+        dp, dv, da = np.abs(mismatch)
+        if self._wrap:
+            dp = np.abs((mismatch[0] + math.pi) % _TWO_PI - math.pi)
+        J = self._jerk_max
+        return bool(np.all(da <= J * dt) and np.all(dv <= J * dt * dt / 2.0) and np.all(dp <= J * dt**3 / 6.0))
+
+    def _raw(self, now_us: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if not self._has_setpoint:
+            raise RuntimeError("FullStateFollower has no setpoint")
+        if now_us > self._corr_time_us:
+            self._corr.step((now_us - self._corr_time_us) * 1e-6)
+            self._corr_time_us = now_us
+        sp, sv, sa = self._extrapolate(now_us)
+        c = self._corr
+        return sp + np.array(c._p), sv + np.array(c._v), sa + np.array(c._a)
+
+    def _extrapolate(self, now_us: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        tau = (now_us - self._sp_time_us) * 1e-6
+        p, v, a = self._sp
+        j = self._jerk
+        return (p + v * tau + 0.5 * a * tau * tau + j * tau**3 / 6.0,
+                v + a * tau + 0.5 * j * tau * tau,
+                a + j * tau)

@@ -1,0 +1,268 @@
+"""Offboard setpoints from SET_POSITION_TARGET_LOCAL_NED (84), and a timeline that applies them at
+the right FC time.
+
+Parsing follows PX4's mavlink_receiver (``handle_message_set_position_target_local_ned``): a set
+``type_mask`` bit means *ignore* (x 1, y 2, z 4, vx 8, vy 16, vz 32, ax 64, ay 128, az 256,
+force 512, yaw 1024, yaw_rate 2048); ignored fields become NaN. Supported frames:
+MAV_FRAME_LOCAL_NED (1) and MAV_FRAME_BODY_NED (8) for velocity setpoints (PX4 reads only
+velocity/acceleration in BODY_NED; it is what MAVSDK's ``set_velocity_body`` sends). Anything PX4 rejects, or that this FC cannot turn into
+a continuous reference, raises ``SetpointError(reason)``; the FC sends the reason as STATUSTEXT.
+
+Accepted combinations (each of position, velocity, acceleration is used on all three axes or on
+none — PX4's position controller also refuses a NaN x with a finite y):
+
+* position (mask 2552 from MAVSDK ``set_position_ned``: x, y, z, yaw) → ``POSITION``;
+* velocity (mask 2503 from MAVSDK ``set_velocity_ned``: vx, vy, vz, yaw; 1479 in BODY_NED from
+  ``set_velocity_body``: vx, vy, vz, yaw_rate) → ``VELOCITY``;
+* position + velocity (mask 2496 from MAVSDK ``set_position_velocity_ned``) or position +
+  velocity + acceleration (mask 2048 or 3072) → ``FULL_STATE``: the velocity (and acceleration)
+  are the feed-forward of a streamed trajectory; a missing acceleration is taken as 0.
+
+Rejected with a reason: acceleration without position and velocity (PX4 accepts acceleration-only
+and velocity+acceleration setpoints and integrates nothing; this FC's outer loop tracks a position
+reference, and integrating a commanded acceleration open loop into one would drift — use
+velocity or full-state setpoints), position + acceleration without velocity, the force bit with
+acceleration used (PX4: "force not supported"; without acceleration the bit means nothing and,
+as in PX4, is ignored), NaN/inf in a used field, partial groups, no position/velocity/accel at all,
+other frames, and position in BODY_NED (PX4 drops it silently; an error is clearer).
+"""
+
+from __future__ import annotations
+
+import bisect
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_BODY_NED = 8
+
+IGNORE_X = 1
+IGNORE_Y = 2
+IGNORE_Z = 4
+IGNORE_VX = 8
+IGNORE_VY = 16
+IGNORE_VZ = 32
+IGNORE_AX = 64
+IGNORE_AY = 128
+IGNORE_AZ = 256
+FORCE_SET = 512
+IGNORE_YAW = 1024
+IGNORE_YAW_RATE = 2048
+
+# Masks MAVSDK's offboard plugin sends (src/mavsdk/plugins/offboard/offboard_impl.cpp).
+MAVSDK_POSITION_NED_MASK = 2552  # vx vy vz ax ay az yaw_rate ignored
+MAVSDK_VELOCITY_NED_MASK = 2503  # x y z ax ay az yaw_rate ignored
+MAVSDK_POSITION_VELOCITY_NED_MASK = 2496  # ax ay az yaw_rate ignored
+MAVSDK_VELOCITY_BODY_MASK = 1479  # x y z ax ay az yaw ignored (frame BODY_NED)
+MAVSDK_ACCELERATION_NED_MASK = 3135  # x y z vx vy vz yaw yaw_rate ignored
+
+_POSITION_BITS = (IGNORE_X, IGNORE_Y, IGNORE_Z)
+_VELOCITY_BITS = (IGNORE_VX, IGNORE_VY, IGNORE_VZ)
+_ACCEL_BITS = (IGNORE_AX, IGNORE_AY, IGNORE_AZ)
+
+
+class SetpointError(ValueError):
+    """A setpoint the FC refuses; ``reason`` is short enough for a STATUSTEXT (50 chars)."""
+
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+
+
+class SetpointKind(enum.Enum):
+    POSITION = "position"  # p (+ yaw / yaw rate): smoothed toward p
+    VELOCITY = "velocity"  # v (+ yaw / yaw rate): smoothed toward v
+    FULL_STATE = "full_state"  # p, v, a: followed (extrapolated), see reference.FullStateFollower
+
+
+def _frozen_vec(x: Any) -> np.ndarray:
+    a = np.array(x, dtype=float).reshape(3)
+    a.flags.writeable = False
+    return a
+
+
+@dataclass(frozen=True, eq=False)  # eq=False: identity, not an ambiguous array comparison
+class OffboardSetpoint:
+    """One parsed setpoint in local NED. Ignored fields are NaN (arrays are read-only)."""
+
+    kind: SetpointKind
+    position_ned_m: np.ndarray = field(default_factory=lambda: _frozen_vec([math.nan] * 3))
+    velocity_ned_m_s: np.ndarray = field(default_factory=lambda: _frozen_vec([math.nan] * 3))
+    accel_ned_m_s2: np.ndarray = field(default_factory=lambda: _frozen_vec([math.nan] * 3))
+    yaw_rad: float = math.nan
+    yaw_rate_rad_s: float = math.nan
+    type_mask: int = 0
+    frame: int = MAV_FRAME_LOCAL_NED
+    time_boot_ms: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("position_ned_m", "velocity_ned_m_s", "accel_ned_m_s2"):
+            object.__setattr__(self, name, _frozen_vec(getattr(self, name)))
+
+    @property
+    def uses_position(self) -> bool:
+        return bool(np.all(np.isfinite(self.position_ned_m)))
+
+    @property
+    def uses_velocity(self) -> bool:
+        return bool(np.all(np.isfinite(self.velocity_ned_m_s)))
+
+    @property
+    def uses_accel(self) -> bool:
+        return bool(np.all(np.isfinite(self.accel_ned_m_s2)))
+
+    @property
+    def uses_yaw(self) -> bool:
+        return math.isfinite(self.yaw_rad)
+
+    @property
+    def uses_yaw_rate(self) -> bool:
+        return math.isfinite(self.yaw_rate_rad_s)
+
+
+def _group(mask: int, bits: tuple[int, int, int], values: tuple[float, float, float], name: str) -> bool:
+    """True if the group (x, y, z of one quantity) is used; all-or-nothing and finite."""
+    used = [not (mask & b) for b in bits]
+    if not any(used):
+        return False
+    if not all(used):
+        raise SetpointError(f"partial {name} (use all of x,y,z or none)")
+    if not all(math.isfinite(v) for v in values):
+        raise SetpointError(f"non-finite {name}")
+    return True
+
+
+def parse_set_position_target_local_ned(msg: Any, vehicle_yaw_rad: float = 0.0) -> OffboardSetpoint:
+    """Turn a pymavlink SET_POSITION_TARGET_LOCAL_NED into an ``OffboardSetpoint`` or raise.
+
+    ``vehicle_yaw_rad`` rotates a BODY_NED velocity into NED. PX4 rotates it by the
+    full attitude; this FC uses the heading only, so a pitched vehicle's "forward" stays level
+    (the setpoint does not acquire a vertical component from the vehicle's own tilt).
+    Target system/component filtering is the caller's job (it knows its ids).
+    """
+    mask = int(msg.type_mask)
+    frame = int(msg.coordinate_frame)
+    if frame not in (MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_NED):
+        raise SetpointError(f"frame {frame} unsupported (LOCAL_NED, BODY_NED)")
+    use_p = _group(mask, _POSITION_BITS, (msg.x, msg.y, msg.z), "position")
+    use_v = _group(mask, _VELOCITY_BITS, (msg.vx, msg.vy, msg.vz), "velocity")
+    use_a = _group(mask, _ACCEL_BITS, (msg.afx, msg.afy, msg.afz), "acceleration")
+    if use_a and mask & FORCE_SET:
+        raise SetpointError("force setpoints not supported")
+    use_yaw = not (mask & IGNORE_YAW)
+    use_yaw_rate = not (mask & IGNORE_YAW_RATE)
+    if use_yaw and not math.isfinite(msg.yaw):
+        raise SetpointError("non-finite yaw")
+    if use_yaw_rate and not math.isfinite(msg.yaw_rate):
+        raise SetpointError("non-finite yaw rate")
+    if frame == MAV_FRAME_BODY_NED and use_p:
+        raise SetpointError("position in BODY_NED unsupported")
+
+    if use_p and use_v:
+        kind = SetpointKind.FULL_STATE
+    elif use_p and use_a:
+        raise SetpointError("accel feed-forward needs velocity")
+    elif use_p:
+        kind = SetpointKind.POSITION
+    elif use_v and use_a:
+        raise SetpointError("velocity+accel without position unsupported")
+    elif use_v:
+        kind = SetpointKind.VELOCITY
+    elif use_a:
+        raise SetpointError("acceleration-only setpoints unsupported")
+    else:
+        raise SetpointError("no position, velocity or acceleration")
+
+    nan3 = [math.nan] * 3
+    p = [msg.x, msg.y, msg.z] if use_p else nan3
+    v = np.array([msg.vx, msg.vy, msg.vz], dtype=float) if use_v else np.array(nan3)
+    if kind is SetpointKind.FULL_STATE:
+        a = np.array([msg.afx, msg.afy, msg.afz], dtype=float) if use_a else np.zeros(3)
+    else:
+        a = np.array(nan3)
+    if frame == MAV_FRAME_BODY_NED:
+        c, s = math.cos(vehicle_yaw_rad), math.sin(vehicle_yaw_rad)
+        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        if use_v:
+            v = rot @ v
+    return OffboardSetpoint(
+        kind=kind,
+        position_ned_m=p,
+        velocity_ned_m_s=v,
+        accel_ned_m_s2=a,
+        yaw_rad=float(msg.yaw) if use_yaw else math.nan,
+        yaw_rate_rad_s=float(msg.yaw_rate) if use_yaw_rate else math.nan,
+        type_mask=mask,
+        frame=frame,
+        time_boot_ms=int(msg.time_boot_ms),
+    )
+
+
+def apply_time_us(time_boot_ms: int, now_us: int, scripted: bool) -> int:
+    """When a received setpoint applies: in a scripted session its ``time_boot_ms`` is the FC time
+    it is meant for (deterministic replay, independent of transport delay); otherwise on receipt."""
+    return int(time_boot_ms) * 1000 if scripted else int(now_us)
+
+
+@dataclass(frozen=True)
+class TimedSetpoint:
+    apply_time_us: int
+    sequence: int  # push order: among equal apply times the later push wins
+    setpoint: OffboardSetpoint
+
+
+class SetpointTimeline:
+    """Setpoints keyed by the FC time at which they apply.
+
+    ``current(now)`` returns the latest setpoint with apply time ≤ now and drops everything older,
+    so a scripted run that streams (or pre-loads) setpoints ahead of time replays identically
+    whatever the transport delay. Freshness for the offboard-loss failsafe is the age of the
+    *applied* setpoint (now − its apply time): with setpoints applied on receipt that is PX4's
+    "time since the last offboard message"; with a pre-loaded script the stream counts as alive
+    until its last setpoint is due.
+    """
+
+    def __init__(self, max_pending: int = 200_000):
+        self._max_pending = max_pending
+        self._pending: list[tuple[int, int, OffboardSetpoint]] = []
+        self._applied: TimedSetpoint | None = None
+        self._sequence = 0
+        self.last_receive_us = -1
+
+    def push(self, setpoint: OffboardSetpoint, apply_time_us: int, receive_time_us: int | None = None) -> tuple[bool, str]:
+        """Queue a setpoint. Refused: older than the one already applied (it could never apply),
+        or the buffer is full."""
+        if self._applied is not None and apply_time_us < self._applied.apply_time_us:
+            return False, "setpoint older than the applied one"
+        if len(self._pending) >= self._max_pending:
+            return False, "setpoint buffer full"
+        self._sequence += 1
+        bisect.insort(self._pending, (int(apply_time_us), self._sequence, setpoint), key=lambda e: (e[0], e[1]))
+        self.last_receive_us = int(apply_time_us if receive_time_us is None else receive_time_us)
+        return True, ""
+
+    def current(self, now_us: int) -> TimedSetpoint | None:
+        """Latest setpoint due at ``now_us`` (None if none ever was); older ones are dropped."""
+        k = bisect.bisect_right(self._pending, now_us, key=lambda e: e[0])
+        if k:
+            t, seq, sp = self._pending[k - 1]
+            self._applied = TimedSetpoint(t, seq, sp)
+            del self._pending[:k]
+        return self._applied
+
+    def age_us(self, now_us: int) -> int | None:
+        """Age of the setpoint applying at ``now_us``; None if none ever applied."""
+        cur = self.current(now_us)
+        return None if cur is None else now_us - cur.apply_time_us
+
+    @property
+    def pending(self) -> int:
+        return len(self._pending)
+
+    def clear(self) -> None:
+        self._pending.clear()
+        self._applied = None

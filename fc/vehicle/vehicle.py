@@ -1,0 +1,332 @@
+"""The vehicle as ground software sees it: turns MAVLink commands, modes and setpoints into
+commander calls, the commander's output mode into rotor commands through the cascade, and the
+vehicle's state into telemetry. No sockets here (fc/app.py owns them).
+
+Scripted sessions (docs/scripted-runs.md): FC_CMD_SCRIPT_HOLD opens a session and holds the FC's
+clock at a horizon: the FC answers no plant step later than it, so in lockstep the whole
+simulation waits. While a session is open, a setpoint's time_boot_ms is the FC time at which it
+applies. A ground script that sends its setpoints and timed commands for [t, t_h] before it
+moves the horizon to t_h gets the same flight on any machine.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from fc.estimation.estimator import Estimator
+from fc.quadrotor.cascade import Cascade
+from fc.vehicle.commander import Commander, CommanderConfig, OutputMode, Severity
+from fc.vehicle.mission import MissionProtocol
+from fc.vehicle.modes import FlightMode, mode_from_do_set_mode, mode_from_set_mode
+from fc.vehicle.params import ParameterStore
+from fc.vehicle.setpoints import SetpointError, apply_time_us, parse_set_position_target_local_ned
+from fc.vehicle.telemetry import (
+    NORMAL_PROFILE,
+    ONBOARD_PROFILE,
+    TELEMETRY_COMMANDS,
+    GlobalOrigin,
+    GpsReport,
+    HomePosition,
+    TelemetryScheduler,
+    VehicleStatus,
+    build_message,
+    heartbeat,
+    sensor_health,
+)
+from sitl_common.mavlink_io import mavlink
+from sitl_common.sim_protocol import FC_CMD_SCRIPT_HOLD, SYSTEM_ID, FC_COMPONENT_ID, ROTOR_SPEED_MAX_RAD_S, ROTOR_SPEED_MIN_RAD_S
+
+FORCE_MAGIC = 21196
+_LEVEL = {Severity.EMERGENCY: "critical", Severity.CRITICAL: "critical", Severity.ERROR: "error",
+          Severity.WARNING: "warning", Severity.NOTICE: "notice", Severity.INFO: "info"}
+
+
+@dataclass
+class OutputCommand:
+    controls: list[float]
+    armed: bool
+    mode: str  # "stopped" | "idle" | "control"
+
+
+@dataclass(frozen=True)
+class VehicleEvent:
+    level: str
+    text: str
+
+
+def commander_config(params: ParameterStore, hover_rotor_speed_rad_s: float, airborne_start: bool = False) -> CommanderConfig:
+    g = params.get
+    return CommanderConfig(
+        takeoff_alt_m=g("MIS_TAKEOFF_ALT"), takeoff_speed_m_s=g("MPC_TKO_SPEED"), land_speed_m_s=g("MPC_LAND_SPEED"),
+        cruise_speed_m_s=g("MPC_XY_CRUISE"), max_speed_xy_m_s=g("MPC_XY_VEL_MAX"),
+        max_speed_up_m_s=g("MPC_Z_VEL_MAX_UP"), max_speed_down_m_s=g("MPC_Z_VEL_MAX_DN"),
+        max_accel_m_s2=g("MPC_ACC_HOR"), max_accel_up_m_s2=g("MPC_ACC_UP_MAX"), max_accel_down_m_s2=g("MPC_ACC_DOWN_MAX"),
+        max_jerk_m_s3=g("MPC_JERK_AUTO"), yaw_rate_max_rad_s=math.radians(g("MPC_YAWRAUTO_MAX")),
+        yaw_accel_max_rad_s2=math.radians(g("MPC_YAWRAUTO_ACC")), offboard_loss_timeout_s=g("COM_OF_LOSS_T"),
+        offboard_loss_mode=FlightMode.POSCTL if int(g("COM_OBL_RC_ACT")) == 0 else (
+            FlightMode.LAND if int(g("COM_OBL_RC_ACT")) == 4 else FlightMode.HOLD),
+        disarm_after_land_s=g("COM_DISARM_LAND"), disarm_preflight_s=g("COM_DISARM_PRFLT"),
+        hover_rotor_speed_rad_s=hover_rotor_speed_rad_s, airborne_start=airborne_start,
+    )
+
+
+_COMMANDER_PARAMS = frozenset({
+    "MIS_TAKEOFF_ALT", "MPC_TKO_SPEED", "MPC_LAND_SPEED", "MPC_XY_CRUISE", "MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP",
+    "MPC_Z_VEL_MAX_DN", "MPC_ACC_HOR", "MPC_ACC_UP_MAX", "MPC_ACC_DOWN_MAX", "MPC_JERK_AUTO", "MPC_YAWRAUTO_MAX",
+    "MPC_YAWRAUTO_ACC", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_DISARM_LAND", "COM_DISARM_PRFLT",
+})
+
+
+class Vehicle:
+    def __init__(self, params: ParameterStore, estimator: Estimator, hover_rotor_speed_rad_s: float,
+                 link_names: tuple[str, ...] = ("gcs", "api")) -> None:
+        self.params = params
+        self.estimator = estimator
+        self.hover_rotor_speed_rad_s = hover_rotor_speed_rad_s
+        self.commander = Commander(commander_config(params, hover_rotor_speed_rad_s))
+        self._commander_dirty = False
+        params.on_change.append(self._on_param_change)
+        profiles = {"gcs": NORMAL_PROFILE, "api": ONBOARD_PROFILE}
+        self.schedulers = {name: TelemetryScheduler(profiles.get(name, NORMAL_PROFILE)) for name in link_names}
+        self.mission = MissionProtocol()
+        self.status = VehicleStatus()
+        self.session_horizon_us: int | None = None
+        self.crashed = False
+        self._events: list[VehicleEvent] = []
+        self._origin: GlobalOrigin | None = None
+        self._home: HomePosition | None = None
+        self.last_output = OutputCommand([0.0] * 4, False, "stopped")
+        self.rejected_setpoints = 0
+        self._last_setpoint_complaint_us = -10**12
+
+    # ------------------------------------------------------------------ events
+    def _event(self, level: str, text: str) -> None:
+        self._events.append(VehicleEvent(level, text))
+
+    def drain_events(self) -> list[VehicleEvent]:
+        for e in self.commander.drain_events():
+            self._events.append(VehicleEvent(_LEVEL.get(e.severity, "info"), e.text))
+        events, self._events = self._events, []
+        return events
+
+    def _on_param_change(self, name: str, _value) -> None:
+        if name in _COMMANDER_PARAMS:
+            self._commander_dirty = True
+
+    # ------------------------------------------------------------------ clock
+    def may_step(self, time_us: int) -> bool:
+        return self.session_horizon_us is None or time_us <= self.session_horizon_us
+
+    @property
+    def scripted(self) -> bool:
+        return self.session_horizon_us is not None
+
+    # ------------------------------------------------------------------ control step
+    def step(self, time_us: int, cascade: Cascade) -> OutputCommand:
+        if self._commander_dirty:
+            # Limits and timeouts change between steps; the commander keeps its state.
+            self.commander._cfg = commander_config(self.params, self.hover_rotor_speed_rad_s)
+            self._commander_dirty = False
+        est = self.estimator.estimate
+        self._update_origin_and_home(est)
+        ref = self.commander.step(time_us, est)
+        mode = self.commander.output_mode
+        if mode is OutputMode.CONTROL and est.valid(time_us):
+            w = cascade.step(est, ref, self.estimator.body_to_ned)
+            span = ROTOR_SPEED_MAX_RAD_S - ROTOR_SPEED_MIN_RAD_S
+            controls = [min(1.0, max(0.0, (float(x) - ROTOR_SPEED_MIN_RAD_S) / span)) for x in w]
+            out = OutputCommand(controls, True, "control")
+        else:
+            cascade.disengage()
+            armed = mode is not OutputMode.STOPPED
+            out = OutputCommand([0.0] * 4, armed, "idle" if armed else "stopped")  # idle = 300 rad/s
+        self.last_output = out
+        self._update_status(time_us, est, out)
+        return out
+
+    def _update_origin_and_home(self, est) -> None:
+        if self._origin is None and est.last_gps_us >= 0 and est.gps_fix_type >= 3:
+            at_gps = GlobalOrigin(est.lat_deg, est.lon_deg, est.alt_amsl_m)
+            lat, lon, alt = at_gps.geodetic_from_ned(-np.asarray(est.position_ned_m))
+            self._origin = GlobalOrigin(lat, lon, alt)
+        home_ned = self.commander.home_position_ned_m
+        if self._origin is not None:
+            if home_ned is None and self._home is None:
+                home_ned = np.array(est.position_ned_m)  # PX4 sets home once the position is valid
+            if home_ned is not None and (self._home is None or tuple(home_ned) != self._home.position_ned_m):
+                lat, lon, alt = self._origin.geodetic_from_ned(home_ned)
+                self._home = HomePosition(lat, lon, alt, tuple(float(v) for v in home_ned))
+
+    def _update_status(self, time_us: int, est, out: OutputCommand) -> None:
+        s = self.status
+        c = self.commander
+        s.time_us = time_us
+        s.armed = c.armed
+        s.mode = c.mode
+        s.landed_state = int(c.landed_state)
+        s.failsafe = c.failsafe_active
+        s.crashed = self.crashed
+        s.prearm_ok = c.prearm_check(time_us, est)[0] if not c.armed else True
+        s.health = sensor_health(est, time_us)
+        s.estimate = est
+        s.origin = self._origin
+        s.home = self._home
+        if est.last_gps_us >= 0:
+            s.gps = GpsReport(est.last_gps_us, est.gps_fix_type, est.lat_deg, est.lon_deg, est.alt_amsl_m)
+        s.throttle_pct = 100.0 * sum(out.controls) / 4.0 if out.armed else 0.0
+
+    # ------------------------------------------------------------------ telemetry
+    def telemetry_due(self, time_us: int, link: str) -> list:
+        scheduler = self.schedulers[link]
+        out = []
+        for msg_id in scheduler.due(time_us):
+            msg = build_message(msg_id, self.status)
+            if msg is not None:
+                out.append(msg)
+        return out
+
+    def heartbeat_messages(self) -> list:
+        return [heartbeat(self.status)]
+
+    # ------------------------------------------------------------------ incoming
+    def ack(self, msg, result: int, result_param2: int = 0):
+        return mavlink.MAVLink_command_ack_message(msg.command, result, 0, result_param2, msg.get_srcSystem(), msg.get_srcComponent())
+
+    def plant_command_refusal(self, msg) -> str | None:
+        if msg.command == mavlink.MAV_CMD_INJECT_FAILURE and int(self.params.get("SYS_FAILURE_EN")) != 1:
+            return "Failure injection disabled: set SYS_FAILURE_EN to 1"
+        return None
+
+    def handle(self, msg, now_us: int, link: str) -> list:
+        kind = msg.get_type()
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            target = msg.target_component
+            if target not in (0, FC_COMPONENT_ID):
+                return []
+            return self._command(msg, now_us, link)
+        if kind == "SET_MODE":
+            if msg.target_system not in (0, SYSTEM_ID):
+                return []
+            mode = mode_from_set_mode(msg.base_mode, msg.custom_mode)
+            self._change_mode(mode, now_us)  # no ACK for SET_MODE (QGC checks the heartbeat)
+            return []
+        if kind == "SET_POSITION_TARGET_LOCAL_NED":
+            if msg.target_system not in (0, SYSTEM_ID) or msg.target_component not in (0, FC_COMPONENT_ID):
+                return []
+            self._setpoint(msg, now_us)
+            return []
+        if kind in MissionProtocol.HANDLED:
+            return self.mission.handle(msg)
+        if kind == "FILE_TRANSFER_PROTOCOL":
+            return [self._ftp_nak(msg)]
+        return []
+
+    def _ftp_nak(self, msg):
+        # No MAVLink FTP here: a NAK (UnknownCommand) makes MAVProxy fall back to the parameter
+        # protocol at once instead of waiting for its FTP timeout.
+        req = bytes(msg.payload)
+        payload = bytearray(251)
+        payload[0:2] = req[0:2]  # sequence
+        payload[2] = req[2] if len(req) > 2 else 0  # session
+        payload[3] = 129  # NAK
+        payload[4] = 1  # size
+        payload[5] = req[3] if len(req) > 3 else 0  # req_opcode
+        payload[12] = 7  # kErrUnknownCommand
+        return mavlink.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(), msg.get_srcComponent(), list(payload))
+
+    def _change_mode(self, mode, now_us: int) -> tuple[bool, str]:
+        if isinstance(mode, str):
+            self._event("warning", mode)
+            return False, mode
+        ok, reason = self.commander.set_mode(mode, now_us, self.estimator.estimate)
+        if not ok:
+            self._event("warning", reason)
+        return ok, reason
+
+    def _setpoint(self, msg, now_us: int) -> None:
+        try:
+            setpoint = parse_set_position_target_local_ned(msg, float(self.estimator.estimate.euler_rad[2]))
+        except SetpointError as exc:
+            self.rejected_setpoints += 1
+            # One complaint per second of FC time: a 50 Hz stream of bad setpoints must not flood.
+            if now_us - self._last_setpoint_complaint_us >= 1_000_000:
+                self._event("warning", f"Setpoint rejected: {exc}")
+                self._last_setpoint_complaint_us = now_us
+            return
+        ok, reason = self.commander.offboard_setpoint(setpoint, now_us, apply_time_us(msg.time_boot_ms, now_us, self.scripted))
+        if not ok:
+            self.rejected_setpoints += 1
+            if now_us - self._last_setpoint_complaint_us >= 1_000_000:
+                self._event("warning", f"Setpoint rejected: {reason}")
+                self._last_setpoint_complaint_us = now_us
+
+    def _command(self, msg, now_us: int, link: str) -> list:
+        cmd = msg.command
+        if msg.get_type() == "COMMAND_INT":
+            p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z]
+        else:
+            p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+        est = self.estimator.estimate
+        A, D, U = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED
+        if cmd in TELEMETRY_COMMANDS:
+            outcome = self.schedulers[link].handle_command(cmd, p, now_us, lambda mid: build_message(mid, self.status))
+            if outcome is not None:
+                return [self.ack(msg, outcome.result), *outcome.messages]
+        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            force = p[1] == FORCE_MAGIC
+            if p[0] == 1:
+                ok, reason = self.commander.arm(now_us, est, force)
+            elif p[0] == 0:
+                ok, reason = self.commander.disarm(now_us, force)
+            else:
+                ok, reason = False, f"arm/disarm param1 must be 0 or 1, got {p[0]:g}"
+            if not ok:
+                self._event("warning", reason)
+            return [self.ack(msg, A if ok else D)]
+        if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
+            home_alt = self._home.alt_amsl_m if self._home is not None else math.nan
+            ok, reason = self.commander.takeoff(now_us, p[6], home_alt)
+            if not ok:
+                self._event("warning", reason)
+            return [self.ack(msg, A if ok else D)]
+        if cmd == mavlink.MAV_CMD_NAV_LAND:
+            ok, reason = self.commander.land(now_us, est)
+            if not ok:
+                self._event("warning", reason)
+            return [self.ack(msg, A if ok else D)]
+        if cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            ok, _ = self._change_mode(mode_from_do_set_mode(p[0], p[1], p[2]), now_us)
+            return [self.ack(msg, A if ok else D)]
+        if cmd == mavlink.MAV_CMD_DO_REPOSITION:
+            if self._origin is None:
+                self._event("warning", "Reposition denied: no global position")
+                return [self.ack(msg, D)]
+            lat, lon, alt = (p[4] * 1e-7, p[5] * 1e-7, p[6]) if msg.get_type() == "COMMAND_INT" else (p[4], p[5], p[6])
+            here = self.commander.reference.position_ned_m
+            n, e, d = self._origin.ned_from_geodetic(lat, lon, alt) if all(map(math.isfinite, (lat, lon, alt))) else (math.nan,) * 3
+            target = np.array([n if math.isfinite(n) else here[0], e if math.isfinite(e) else here[1], d if math.isfinite(d) else here[2]])
+            ok, reason = self.commander.reposition(now_us, target, math.radians(p[3]) if math.isfinite(p[3]) else math.nan)
+            if not ok:
+                self._event("warning", reason)
+            return [self.ack(msg, A if ok else D)]
+        if cmd == FC_CMD_SCRIPT_HOLD:
+            return [self._script_hold(msg, p, now_us)]
+        return [self.ack(msg, U)]
+
+    def _script_hold(self, msg, p: list[float], now_us: int):
+        if p[0] == 0:
+            self.session_horizon_us = None
+            return self.ack(msg, mavlink.MAV_RESULT_ACCEPTED, now_us // 1000)
+        if p[0] != 1 or not math.isfinite(p[1]) or p[1] < 0:
+            self._event("warning", "Script hold: param1 must be 0 or 1 and param2 a time in ms ≥ 0")
+            return self.ack(msg, mavlink.MAV_RESULT_DENIED)
+        horizon_us = int(round(p[1])) * 1000
+        if self.session_horizon_us is not None and horizon_us < self.session_horizon_us:
+            self._event("warning", "Script hold: the horizon cannot move back")
+            return self.ack(msg, mavlink.MAV_RESULT_DENIED)
+        self.session_horizon_us = horizon_us
+        return self.ack(msg, mavlink.MAV_RESULT_ACCEPTED, now_us // 1000)
