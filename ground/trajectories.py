@@ -93,3 +93,142 @@ class Hover:
 
     def sample(self, t_s: float) -> TrajectorySample:
         return TrajectorySample(np.array(self.position_ned_m, dtype=float), np.zeros(3), np.zeros(3), self.yaw_rad, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Circle:
+    """Horizontal circle at constant height, starting at `start_ned_m` heading north."""
+
+    radius_m: float = 2.0
+    period_s: float = 20.0
+    start_ned_m: tuple[float, float, float] = (0.0, 0.0, -2.0)
+    duration_s: float = 20.0
+
+    def sample(self, t_s: float) -> TrajectorySample:
+        return Spiral(self.radius_m, self.period_s, 0.0, self.start_ned_m, (), self.duration_s).sample(t_s)
+
+
+@dataclass(frozen=True)
+class FigureEight:
+    """Lemniscate of Gerono in the horizontal plane: x = A sin(ωt), y = (A/2) sin(2ωt)."""
+
+    size_m: float = 2.0
+    period_s: float = 20.0
+    start_ned_m: tuple[float, float, float] = (0.0, 0.0, -2.0)
+    duration_s: float = 20.0
+
+    def sample(self, t_s: float) -> TrajectorySample:
+        w = 2.0 * math.pi / self.period_s
+        a = self.size_m
+        x0, y0, z0 = self.start_ned_m
+        p = np.array([x0 + a * math.sin(w * t_s), y0 + 0.5 * a * math.sin(2 * w * t_s), z0])
+        v = np.array([a * w * math.cos(w * t_s), a * w * math.cos(2 * w * t_s), 0.0])
+        acc = np.array([-a * w * w * math.sin(w * t_s), -2.0 * a * w * w * math.sin(2 * w * t_s), 0.0])
+        return TrajectorySample(p, v, acc, 0.0, 0.0, 0.0)
+
+
+def _quintic(s: float) -> tuple[float, float, float]:
+    """Minimum-jerk blend 10s³ − 15s⁴ + 6s⁵ and its first two derivatives (in s)."""
+    s2 = s * s
+    s3 = s2 * s
+    return 10 * s3 - 15 * s3 * s + 6 * s3 * s2, 30 * s2 - 60 * s3 + 30 * s3 * s, 60 * s - 180 * s2 + 120 * s3
+
+
+@dataclass(frozen=True)
+class Waypoints:
+    """Rest-to-rest minimum-jerk segments through (time s, north, east, down, yaw deg) points:
+    position, velocity and acceleration are continuous (zero at every waypoint)."""
+
+    points: tuple[tuple[float, float, float, float, float], ...]
+
+    def __post_init__(self) -> None:
+        if len(self.points) < 2:
+            raise ValueError("a waypoint trajectory needs at least two points")
+        times = [p[0] for p in self.points]
+        if any(b <= a for a, b in zip(times, times[1:])) or times[0] != 0.0:
+            raise ValueError("waypoint times must start at 0 and increase strictly")
+        if not all(math.isfinite(v) for p in self.points for v in p) or any(len(p) != 5 for p in self.points):
+            raise ValueError("each waypoint is [t_s, north_m, east_m, down_m, yaw_deg], all finite")
+
+    @property
+    def duration_s(self) -> float:
+        return self.points[-1][0]
+
+    def sample(self, t_s: float) -> TrajectorySample:
+        pts = self.points
+        if t_s >= pts[-1][0]:
+            last = pts[-1]
+            return TrajectorySample(np.array(last[1:4], float), np.zeros(3), np.zeros(3), math.radians(last[4]), 0.0, 0.0)
+        i = max(0, max(k for k in range(len(pts) - 1) if pts[k][0] <= t_s))
+        a, b = pts[i], pts[i + 1]
+        dt = b[0] - a[0]
+        s, ds, dds = _quintic((t_s - a[0]) / dt)
+        pa, pb = np.array(a[1:5], float), np.array(b[1:5], float)
+        d = pb - pa
+        p = pa + d * s
+        v = d * ds / dt
+        acc = d * dds / (dt * dt)
+        return TrajectorySample(p[:3], v[:3], acc[:3], math.radians(p[3]), math.radians(v[3]), math.radians(acc[3]))
+
+
+class CsvTrajectory:
+    """A trajectory from a CSV file with columns t_s, north_m, east_m, down_m [, yaw_deg]
+    (header row optional). Interpolated with a C² cubic spline, so velocity and acceleration are
+    continuous; held at the last point after the end."""
+
+    def __init__(self, path) -> None:
+        from scipy.interpolate import CubicSpline
+
+        rows = []
+        with open(path, newline="") as f:
+            for line_no, line in enumerate(f, 1):
+                line = line.strip()
+                if not line or line.startswith("#"):
+                    continue
+                fields = [x.strip() for x in line.split(",")]
+                try:
+                    values = [float(x) for x in fields]
+                except ValueError:
+                    if not rows:
+                        continue  # a header
+                    raise ValueError(f"{path}:{line_no}: not a number in {line!r}") from None
+                if len(values) not in (4, 5):
+                    raise ValueError(f"{path}:{line_no}: expected 4 or 5 columns (t, n, e, d[, yaw_deg])")
+                rows.append(values if len(values) == 5 else values + [0.0])
+        if len(rows) < 2:
+            raise ValueError(f"{path}: need at least two rows")
+        data = np.array(rows)
+        if not np.all(np.isfinite(data)) or np.any(np.diff(data[:, 0]) <= 0):
+            raise ValueError(f"{path}: times must increase strictly and all values be finite")
+        data[:, 0] -= data[0, 0]
+        self._t_end = float(data[-1, 0])
+        self.duration_s = self._t_end
+        self._spline = CubicSpline(data[:, 0], np.column_stack([data[:, 1:4], np.radians(data[:, 4])]), bc_type="clamped")
+
+    def sample(self, t_s: float) -> TrajectorySample:
+        t = min(max(t_s, 0.0), self._t_end)
+        p = self._spline(t)
+        v = self._spline(t, 1) if t_s < self._t_end else np.zeros(4)
+        a = self._spline(t, 2) if t_s < self._t_end else np.zeros(4)
+        return TrajectorySample(p[:3].copy(), v[:3].copy(), a[:3].copy(), float(p[3]), float(v[3]), float(a[3]))
+
+
+def make_trajectory(kind: str, **options) -> Trajectory:
+    """A trajectory by name (the scenario files' [trajectory] table and `ground fly`)."""
+    factories = {"spiral": Spiral, "hover": Hover, "circle": Circle, "figure8": FigureEight}
+    if kind in factories:
+        cls = factories[kind]
+        try:
+            return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in options.items()})
+        except TypeError as exc:
+            raise ValueError(f"trajectory {kind}: {exc}") from None
+    if kind == "waypoints":
+        points = options.get("points")
+        if not isinstance(points, (list, tuple)):
+            raise ValueError("trajectory waypoints needs points = [[t_s, n, e, d, yaw_deg], ...]")
+        return Waypoints(tuple(tuple(float(x) for x in p) for p in points))
+    if kind == "csv":
+        if "path" not in options:
+            raise ValueError("trajectory csv needs path = 'file.csv'")
+        return CsvTrajectory(options["path"])
+    raise ValueError(f"unknown trajectory {kind!r}: choose spiral, hover, circle, figure8, waypoints or csv")

@@ -1,0 +1,120 @@
+"""The ground's MAVLink connection to a flight controller, as a ground station has it: a UDP
+port the FC sends to (its GCS link), the FC's address learned from the first datagram, a
+heartbeat of our own, and request/answer helpers with timeouts on every wait."""
+
+from __future__ import annotations
+
+import selectors
+import time
+from collections import deque
+from typing import Callable
+
+from sitl_common.mavlink_io import LOOPBACK, UdpEndpoint, make_codec, mavlink
+from sitl_common.sim_protocol import FC_COMPONENT_ID, SYSTEM_ID
+
+GROUND_SYSTEM_ID = 255  # what QGroundControl uses
+GROUND_COMPONENT_ID = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
+
+
+class LinkTimeout(TimeoutError):
+    pass
+
+
+class GroundLink:
+    def __init__(self, listen_port: int = 14550, host: str = LOOPBACK, fc_address: tuple[str, int] | None = None) -> None:
+        self.endpoint = UdpEndpoint(host, listen_port)
+        self.codec = make_codec(GROUND_SYSTEM_ID, GROUND_COMPONENT_ID)
+        self.fc_address = fc_address
+        self.selector = selectors.DefaultSelector()
+        self.selector.register(self.endpoint.sock, selectors.EVENT_READ)
+        self.inbox: deque = deque(maxlen=20000)
+        self.listeners: list[Callable] = []  # called with every message received
+        self._last_heartbeat = 0.0
+        self.fc_time_us = -1  # latest FC time seen in telemetry (time_boot_ms)
+
+    @property
+    def port(self) -> int:
+        return self.endpoint.address[1]
+
+    # ------------------------------------------------------------------ receive
+    def poll(self, timeout_s: float = 0.0) -> int:
+        """Receive what is pending (waiting up to timeout_s for the first datagram)."""
+        self._heartbeat_if_due()
+        if not self.selector.select(timeout=max(0.0, timeout_s)):
+            return 0
+        n = 0
+        while (d := self.endpoint.receive()) is not None:
+            for msg in self.codec.parse_buffer(d.data) or []:
+                if msg.get_type() == "BAD_DATA":
+                    continue
+                if msg.get_srcSystem() == SYSTEM_ID and self.fc_address is None:
+                    self.fc_address = d.sender
+                t = getattr(msg, "time_boot_ms", None)
+                if t is not None and msg.get_srcComponent() == FC_COMPONENT_ID:
+                    self.fc_time_us = max(self.fc_time_us, t * 1000)
+                self.inbox.append(msg)
+                for listener in self.listeners:
+                    listener(msg)
+                n += 1
+        return n
+
+    def wait_for(self, kind: str, timeout_s: float, predicate: Callable = lambda m: True, keep: bool = False):
+        deadline = time.monotonic() + timeout_s
+        while True:
+            for i, msg in enumerate(self.inbox):
+                if msg.get_type() == kind and predicate(msg):
+                    if not keep:
+                        del self.inbox[i]
+                    return msg
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise LinkTimeout(f"no {kind} within {timeout_s:g} s")
+            self.inbox.clear() if len(self.inbox) > 15000 else None
+            self.poll(min(0.05, remaining))
+
+    def connect(self, timeout_s: float) -> None:
+        """Wait for the FC's heartbeat (the FC sends to our port first, as PX4 does)."""
+        self.wait_for("HEARTBEAT", timeout_s, lambda m: m.get_srcSystem() == SYSTEM_ID and m.get_srcComponent() == FC_COMPONENT_ID)
+
+    # ------------------------------------------------------------------ send
+    def send(self, msg) -> None:
+        if self.fc_address is None:
+            raise LinkTimeout("the flight controller has not been heard yet")
+        self.endpoint.send(msg.pack(self.codec), self.fc_address)
+
+    def send_many(self, messages) -> None:
+        if self.fc_address is None:
+            raise LinkTimeout("the flight controller has not been heard yet")
+        # Several messages per datagram, well under the loopback MTU.
+        batch = b""
+        for msg in messages:
+            packed = msg.pack(self.codec)
+            if len(batch) + len(packed) > 8000:
+                self.endpoint.send(batch, self.fc_address)
+                batch = b""
+            batch += packed
+        if batch:
+            self.endpoint.send(batch, self.fc_address)
+
+    def _heartbeat_if_due(self) -> None:
+        now = time.monotonic()
+        if self.fc_address is not None and now - self._last_heartbeat >= 1.0:
+            self._last_heartbeat = now
+            self.send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+
+    def command(self, command: int, *params: float, component: int = FC_COMPONENT_ID, timeout_s: float = 2.0,
+                retries: int = 3):
+        """COMMAND_LONG and its COMMAND_ACK (re-sent like MAVSDK: 3 tries, 0.5 s apart)."""
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        msg = mavlink.MAVLink_command_long_message(SYSTEM_ID, component, command, 0, *p)
+        per_try = timeout_s / max(1, retries)
+        for attempt in range(max(1, retries)):
+            self.send(msg)
+            try:
+                return self.wait_for("COMMAND_ACK", per_try, lambda a: a.command == command)
+            except LinkTimeout:
+                continue
+        raise LinkTimeout(f"no COMMAND_ACK for command {command} after {retries} tries")
+
+    def close(self) -> None:
+        self.endpoint.close()

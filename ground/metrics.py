@@ -1,0 +1,292 @@
+"""Metrics of a run, recomputed from its MCAP logs alone (never from the controller's claims):
+the vehicle's true state from plant.mcap, the reference from ground.mcap, the attitude and
+thrust commands and residual perturbations from fc.mcap.
+
+Definitions (docs/results.md):
+- e_p = P − P_r (plant ground truth − trajectory), s_p = e_p + Λ_tr sig(ė_p)^γ_tr with Table 2's
+  Λ_tr = diag(2, 2, 1), γ_tr = 7/5 (the run's parameters if they were changed);
+- max ‖e_p‖ for t ≥ 5.9 s and max ‖s_p‖ for t ≥ 2.2 s (the paper's §4.1 statements); per axis
+  max |e_i| for t ≥ 5.9 s and max |s_i| for t ≥ 2.2 s;
+- crash: the plant's ground-contact crash detector;
+- inner loop: e_η = η − η_r with η_r = (φ_r, θ_r) of Eq. (34) and ψ_r of the trajectory, and also
+  against the command filter's η_c; e_T/m = (T − T_r)/m with T the plant's true rotor thrust;
+  per fault: the peak in [t_f, t_f + 1.5 s) and the maximum from t_f + 1.5 s to the next fault;
+- s_ro = e_ro + Λ_ro sig(ė_ro)^γ_ro recomputed from the true attitude, rates and thrust against
+  η_c and ∫∫T_r/m; recovery time = first time after a fault from which ‖s_ro‖ ≤ 0.03 until the
+  next fault;
+- chattering: total variation of the rotor speed commands per second (rad/s per s, mean over the
+  rotors) and the RMS of their step-to-step change;
+- ε (Eq. (8)/(15)) as the FC logged it: ÿ measured − (v_eq + v_s).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fc.quadrotor.cascade_config import ROTATIONAL_TABLE2, TRANSLATIONAL_TABLE2
+from sitl_common.airframe import BEBOP2
+from sitl_common.mcap_log import read_messages
+from sitl_common.rotations import wrap_pi
+
+SRO_RECOVERED = 0.03  # the paper's ‖s_ro‖ bound after faults (§4.4)
+INNER_SETTLE_S = 1.5  # the paper's recovery window after each fault (§4.3)
+
+
+@dataclass
+class RunData:
+    t: np.ndarray  # s, the common step grid
+    position: np.ndarray  # (n, 3) true
+    velocity: np.ndarray
+    euler: np.ndarray  # (n, 3) rad, true
+    rate: np.ndarray  # (n, 3) rad/s, true
+    rotor_speed: np.ndarray  # (n, 4) true
+    thrust_n: np.ndarray  # (n,) true rotor thrust
+    wind: np.ndarray  # (n, 3)
+    crashed: np.ndarray  # (n,) bool
+    effectiveness: np.ndarray  # (n, 4)
+    ref_p: np.ndarray
+    ref_v: np.ndarray
+    ref_yaw: np.ndarray
+    eta_r: np.ndarray  # (n, 3) Eq. (34) output + ψ_r (NaN where the FC did not control)
+    eta_c: np.ndarray  # (n, 3) command filter output
+    eta_c_dot: np.ndarray
+    thrust_per_mass_r: np.ndarray
+    rotor_cmd: np.ndarray  # (n, 4)
+    eps_outer: np.ndarray  # (n, 3)
+    eps_inner: np.ndarray  # (n, 4)
+    s_inner_fc: np.ndarray  # (n, 4) the FC's own s_ro (for the figures)
+    run: dict
+
+
+def _load(run_dir: Path) -> RunData:
+    run = json.loads((run_dir / "run.json").read_text())
+    plant: dict[int, dict] = {}
+    forces: dict[int, dict] = {}
+    for topic, t_ns, msg in read_messages(run_dir / "plant.mcap"):
+        if topic == "/plant/state":
+            plant[t_ns // 1000] = msg
+        elif topic == "/plant/forces":
+            forces[t_ns // 1000] = msg
+    ref: dict[int, dict] = {}
+    for topic, t_ns, msg in read_messages(run_dir / "ground.mcap"):
+        if topic == "/ground/reference":
+            ref[t_ns // 1000] = msg
+    fc: dict[int, dict] = {}
+    for topic, t_ns, msg in read_messages(run_dir / "fc.mcap"):
+        if topic == "/fc/control":
+            fc[t_ns // 1000] = msg
+    times = sorted(t for t in ref if t in plant and t in forces and t <= round(run["duration_s"] * 1e6))
+    if not times:
+        raise ValueError(f"{run_dir}: the logs have no common time steps")
+    n = len(times)
+    nan3 = [math.nan] * 3
+    nan4 = [math.nan] * 4
+
+    def arr(source, key, size, default=None, sub=None):
+        out = np.full((n, size), math.nan)
+        for i, t in enumerate(times):
+            rec = source.get(t)
+            if rec is None:
+                continue
+            if sub is not None:
+                rec = rec.get(sub)
+                if rec is None:
+                    continue
+            value = rec.get(key, default)
+            if value is not None:
+                out[i] = [math.nan if v is None else v for v in (value if isinstance(value, list) else [value])]
+        return out
+
+    eta_r = np.full((n, 3), math.nan)
+    for i, t in enumerate(times):
+        conv = (fc.get(t) or {}).get("conversion")
+        if conv:
+            eta_r[i] = (conv["roll_r"], conv["pitch_r"], conv["yaw_r"])
+    return RunData(
+        t=np.array(times) / 1e6,
+        position=arr(plant, "position_ned_m", 3), velocity=arr(plant, "velocity_ned_m_s", 3),
+        euler=np.radians(arr(plant, "euler_deg", 3)), rate=arr(plant, "rate_body_rad_s", 3),
+        rotor_speed=arr(plant, "rotor_speed_rad_s", 4), thrust_n=-arr(forces, "rotor_force_n", 3)[:, 2],
+        wind=arr(plant, "wind_ned_m_s", 3), crashed=arr(plant, "crashed", 1)[:, 0] > 0.5,
+        effectiveness=arr(plant, "effectiveness", 4),
+        ref_p=arr(ref, "position_ned_m", 3), ref_v=arr(ref, "velocity_ned_m_s", 3), ref_yaw=arr(ref, "yaw_rad", 1)[:, 0],
+        eta_r=eta_r, eta_c=arr(fc, "eta_c", 3, sub="conversion"), eta_c_dot=arr(fc, "eta_c_dot", 3, sub="conversion"),
+        thrust_per_mass_r=arr(fc, "thrust_per_mass_r", 1, sub="conversion")[:, 0],
+        rotor_cmd=arr(fc, "rotor_speed", 4, sub="allocation"),
+        eps_outer=arr(fc, "epsilon", 3, sub="outer"), eps_inner=arr(fc, "epsilon", 4, sub="inner"),
+        s_inner_fc=arr(fc, "s", 4, sub="inner"), run=run,
+    )
+
+
+def _sig(x: np.ndarray, a) -> np.ndarray:
+    return np.sign(x) * np.abs(x) ** a
+
+
+def _gains(run: dict, loop: str):
+    params = run.get("fc_params", {})
+    if loop == "tr":
+        lam = [params.get(f"TR_LAM_{a}", v) for a, v in zip("XYZ", TRANSLATIONAL_TABLE2["lambda_"])]
+        gam = [params.get(f"TR_GAM_{a}", v) for a, v in zip("XYZ", TRANSLATIONAL_TABLE2["gamma"])]
+    else:
+        lam = [params.get(f"RO_LAM_{a}", v) for a, v in zip("RPYT", ROTATIONAL_TABLE2["lambda_"])]
+        gam = [params.get(f"RO_GAM_{a}", v) for a, v in zip("RPYT", ROTATIONAL_TABLE2["gamma"])]
+    return np.array(lam), np.array(gam)
+
+
+def _max_after(t: np.ndarray, x: np.ndarray, t0: float, t1: float = math.inf) -> float:
+    mask = (t >= t0) & (t < t1) & np.isfinite(x)
+    return float(np.max(x[mask])) if np.any(mask) else math.nan
+
+
+def _clean(value):
+    if isinstance(value, float):
+        return None if not math.isfinite(value) else round(value, 9)
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    return value
+
+
+def compute_metrics(run_dir: Path) -> dict:
+    d = _load(run_dir)
+    run = d.run
+    t = d.t
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.002
+    # Outer loop.
+    e = d.position - d.ref_p
+    e_dot = d.velocity - d.ref_v
+    lam, gam = _gains(run, "tr")
+    s = e + lam * _sig(e_dot, gam)
+    e_norm = np.linalg.norm(e, axis=1)
+    s_norm = np.linalg.norm(s, axis=1)
+    crash_idx = np.flatnonzero(d.crashed)
+    crash_time = float(t[crash_idx[0]]) if len(crash_idx) else None
+    alive = t < crash_time if crash_time is not None else np.ones_like(t, dtype=bool)
+    end = crash_time if crash_time is not None else math.inf
+
+    outer = {
+        "max_ep_after_5p9_m": _max_after(t, e_norm, 5.9, end),
+        "max_sp_after_2p2_m": _max_after(t, s_norm, 2.2, end),
+        "max_sp_m": _max_after(t, s_norm, 0.0, end),
+        **{f"max_abs_e{a}_m": _max_after(t, np.abs(e[:, i]), 5.9, end) for i, a in enumerate("xyz")},
+        **{f"max_abs_s{a}_m": _max_after(t, np.abs(s[:, i]), 2.2, end) for i, a in enumerate("xyz")},
+        "time_of_max_ex_s": _argmax_time(t, np.abs(e[:, 0]), 5.9, end),
+        "time_of_max_ey_s": _argmax_time(t, np.abs(e[:, 1]), 5.9, end),
+        "rms_ep_after_5p9_m": _rms_after(t, e_norm, 5.9, end),
+    }
+    # Inner loop, true attitude against the commands.
+    eta_err_r = d.euler - d.eta_r
+    eta_err_r[:, 2] = np.vectorize(wrap_pi)(eta_err_r[:, 2]) if len(t) else eta_err_r[:, 2]
+    eta_err_c = d.euler - d.eta_c
+    eta_err_c[:, 2] = np.vectorize(wrap_pi)(eta_err_c[:, 2]) if len(t) else eta_err_c[:, 2]
+    eta_r_norm_deg = np.degrees(np.linalg.norm(eta_err_r, axis=1))
+    eta_c_norm_deg = np.degrees(np.linalg.norm(eta_err_c, axis=1))
+    e_tm = d.thrust_n / BEBOP2.mass_kg - d.thrust_per_mass_r
+    # s_ro from the truth: channel 4 integrates the true (T − T_r)/m.
+    e4_dot = np.nancumsum(np.nan_to_num(e_tm)) * dt
+    e4 = np.cumsum(e4_dot) * dt
+    eta_dot = np.array([_euler_rates(eu, w) for eu, w in zip(d.euler, d.rate)]) if len(t) else np.zeros((0, 3))
+    lam_ro, gam_ro = _gains(run, "ro")
+    e_ro = np.column_stack([eta_err_c, e4])
+    e_ro_dot = np.column_stack([eta_dot - d.eta_c_dot, e4_dot])
+    s_ro = e_ro + lam_ro * _sig(e_ro_dot, gam_ro)
+    s_ro_norm = np.linalg.norm(s_ro, axis=1)
+    faults = sorted({f["time_s"] for f in run.get("faults", [])})
+    per_fault = []
+    bounds = faults + [run["duration_s"]]
+    for i, tf in enumerate(faults):
+        nxt = min(bounds[i + 1], end)
+        per_fault.append({
+            "fault_time_s": tf,
+            "peak_eeta_first_1p5s_deg": _max_after(t, eta_r_norm_deg, tf, min(tf + INNER_SETTLE_S, nxt)),
+            "max_eeta_after_1p5s_deg": _max_after(t, eta_r_norm_deg, tf + INNER_SETTLE_S, nxt),
+            "max_eeta_c_after_1p5s_deg": _max_after(t, eta_c_norm_deg, tf + INNER_SETTLE_S, nxt),
+            "max_et_after_1p5s_m_s2": _max_after(t, np.abs(e_tm), tf + INNER_SETTLE_S, nxt),
+            "sro_recovery_s": _recovery_time(t, s_ro_norm, tf, nxt),
+        })
+    first_fault = faults[0] if faults else end
+    inner = {
+        "max_eeta_deg_1p5s_to_first_fault": _max_after(t, eta_r_norm_deg, 1.5, first_fault),
+        "max_eeta_c_deg_1p5s_to_first_fault": _max_after(t, eta_c_norm_deg, 1.5, first_fault),
+        "max_et_m_s2_1p5s_to_first_fault": _max_after(t, np.abs(e_tm), 1.5, first_fault),
+        "faults": per_fault,
+        "max_eeta_after_recovery_deg": _nanmax([f["max_eeta_after_1p5s_deg"] for f in per_fault]),
+        "max_et_after_recovery_m_s2": _nanmax([f["max_et_after_1p5s_m_s2"] for f in per_fault]),
+        "sro_recovery_s": _nanmax([f["sro_recovery_s"] for f in per_fault]),
+    }
+    # Chattering: how much the rotor commands move.
+    cmd = d.rotor_cmd[alive]
+    diffs = np.abs(np.diff(cmd, axis=0))
+    duration_alive = float(np.sum(alive)) * dt
+    chatter = {
+        "rotor_cmd_total_variation_rad_s_per_s": float(np.nanmean(np.nansum(diffs, axis=0)) / duration_alive) if duration_alive > 0 else math.nan,
+        "rotor_cmd_step_rms_rad_s": float(np.sqrt(np.nanmean(diffs ** 2))) if diffs.size else math.nan,
+        "rotor_speed_total_variation_rad_s_per_s": float(np.nanmean(np.nansum(np.abs(np.diff(d.rotor_speed[alive], axis=0)), axis=0)) / duration_alive) if duration_alive > 0 else math.nan,
+    }
+    eps = {
+        "max_eps_outer_m_s2": _max_after(t, np.linalg.norm(d.eps_outer, axis=1), 2.2, end),
+        "rms_eps_outer_m_s2": _rms_after(t, np.linalg.norm(d.eps_outer, axis=1), 2.2, end),
+        "max_eps_inner_pqr": _max_after(t, np.linalg.norm(d.eps_inner[:, :3], axis=1), 2.2, end),
+        "rms_eps_inner_pqr": _rms_after(t, np.linalg.norm(d.eps_inner[:, :3], axis=1), 2.2, end),
+        "max_eps_inner_thrust_m_s2": _max_after(t, np.abs(d.eps_inner[:, 3]), 2.2, end),
+    }
+    return _clean({
+        "scenario": run["scenario"], "controller": run["controller"], "duration_s": run["duration_s"],
+        "crashed": crash_time is not None, "crash_time_s": crash_time,
+        "outer": outer, "inner": inner, "chattering": chatter, "residual_perturbation": eps,
+        "max_wind_m_s": float(np.nanmax(np.abs(d.wind))) if len(t) else math.nan,
+        "steps": int(len(t)),
+    })
+
+
+def _euler_rates(euler: np.ndarray, rate: np.ndarray) -> np.ndarray:
+    phi, theta = euler[0], euler[1]
+    if not (np.isfinite(phi) and np.isfinite(theta)):
+        return np.full(3, math.nan)
+    sp, cp, tt, ct = math.sin(phi), math.cos(phi), math.tan(theta), math.cos(theta)
+    p, q, r = rate
+    return np.array([p + sp * tt * q + cp * tt * r, cp * q - sp * r, (sp * q + cp * r) / ct])
+
+
+def _argmax_time(t, x, t0, t1):
+    mask = (t >= t0) & (t < t1) & np.isfinite(x)
+    if not np.any(mask):
+        return math.nan
+    idx = np.flatnonzero(mask)
+    return float(t[idx[np.argmax(x[mask])]])
+
+
+def _rms_after(t, x, t0, t1=math.inf):
+    mask = (t >= t0) & (t < t1) & np.isfinite(x)
+    return float(np.sqrt(np.mean(x[mask] ** 2))) if np.any(mask) else math.nan
+
+
+def _recovery_time(t, x, t0, t1):
+    mask = (t >= t0) & (t < t1)
+    if not np.any(mask):
+        return math.nan
+    tt, xx = t[mask], x[mask]
+    above = np.flatnonzero(~(xx <= SRO_RECOVERED))
+    if len(above) == 0:
+        return 0.0
+    if above[-1] == len(xx) - 1:
+        return math.nan  # never recovered in the window
+    return float(tt[above[-1] + 1] - t0)
+
+
+def _nanmax(values):
+    finite = [v for v in values if v is not None and math.isfinite(v)]
+    return max(finite) if finite else math.nan
+
+
+def write_results(run_dir: Path, paper: dict | None = None) -> dict:
+    metrics = compute_metrics(run_dir)
+    metrics["paper"] = paper or {}
+    (run_dir / "results.json").write_text(json.dumps(metrics, indent=2, sort_keys=True))
+    return metrics

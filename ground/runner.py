@@ -1,0 +1,84 @@
+"""`ground scenario`: one scenario, one controller, the real three-process stack in lockstep."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+
+from fc.quadrotor.controller_model import UncertaintyFactors
+from ground.link import GroundLink
+from ground.log import GroundLog
+from ground.processes import start_fc, start_plant
+from ground.scenario import Scenario
+from ground.session import ScriptedSession, TimedFault
+from ground.trajectories import make_trajectory
+from sitl_common.config_io import to_dict
+
+CONTROL_PERIOD_S = 0.002
+
+
+def uncertainty_params(factors: UncertaintyFactors) -> dict[str, float]:
+    ix, iy, iz = factors.inertia_xyz
+    return {"UNC_IXX": ix, "UNC_IYY": iy, "UNC_IZZ": iz, "UNC_B": factors.arm_lateral, "UNC_L": factors.arm_longitudinal,
+            "UNC_MASS": factors.mass, "UNC_LAMBDA": factors.torque_coeff, "UNC_K": factors.thrust_coeff}
+
+
+def plant_config_text(scenario: Scenario, trajectory) -> str:
+    start = trajectory.sample(0.0)
+    p0 = [float(a + b) for a, b in zip(start.position_ned_m, scenario.initial.error_ned_m)]
+    lines = [
+        "# Written by `ground scenario` for this run.",
+        "[start]", "in_air = true", f"position_ned_m = [{p0[0]!r}, {p0[1]!r}, {p0[2]!r}]",
+        f"yaw_deg = {math.degrees(start.yaw_rad)!r}", "",
+        "[clock]", 'mode = "lockstep"', f"control_period_s = {CONTROL_PERIOD_S!r}", "",
+    ]
+    for g in scenario.gusts:
+        lines += ["[[wind.gusts]]", f'axis = "{g.axis}"', f"start_s = {g.start_s!r}", f"duration_s = {g.duration_s!r}",
+                  f"peak_m_s = {g.peak_m_s!r}", ""]
+    return "\n".join(lines)
+
+
+def run_scenario(scenario: Scenario, controller: str, run_dir: Path, *, duration_s: float | None = None,
+                 extra_params: dict[str, float] | None = None, progress=None) -> dict:
+    """Fly one run; returns a summary (wall time etc.). Metrics come later, from the logs."""
+    duration = scenario.duration_s if duration_s is None else duration_s
+    run_dir.mkdir(parents=True, exist_ok=True)
+    trajectory = make_trajectory(**scenario.trajectory)
+    plant_toml = run_dir / "plant.toml"
+    plant_toml.write_text(plant_config_text(scenario, trajectory))
+    params = {**uncertainty_params(scenario.uncertainty), **scenario.fc_params, **(extra_params or {})}
+    run_info = {"scenario": scenario.name, "controller": controller, "duration_s": duration,
+                "fc_params": params, "faults": [dataclasses.asdict(f) for f in scenario.faults],
+                "gusts": [dataclasses.asdict(g) for g in scenario.gusts], "trajectory": scenario.trajectory,
+                "initial_error_ned_m": list(scenario.initial.error_ned_m), "source": scenario.source}
+    (run_dir / "run.json").write_text(json.dumps(run_info, indent=2))
+    wall0 = time.monotonic()
+    link = GroundLink(listen_port=0)
+    plant = fc = None
+    log = GroundLog(run_dir / "ground.mcap")
+    log.metadata("run", {"json": json.dumps(run_info)})
+    try:
+        plant, plant_port = start_plant(run_dir, plant_toml)
+        fc, _ = start_fc(run_dir, plant_port, link.port, controller, params)
+        link.connect(timeout_s=60.0)
+        session = ScriptedSession(link, trajectory, duration, CONTROL_PERIOD_S, log, progress)
+        faults = tuple(TimedFault(f.time_s, f.rotor, f.effectiveness) for f in scenario.faults if f.time_s < duration)
+        session.start(faults)
+        report = session.run()
+    finally:
+        codes = {}
+        for name, proc in (("fc", fc), ("plant", plant)):
+            if proc is not None:
+                codes[name] = proc.stop()
+        log.close()
+        link.close()
+    wall = time.monotonic() - wall0
+    timing = {"wall_s": wall, "session_wall_s": report.wall_s, "simulated_s": report.end_time_s,
+              "real_time_factor": report.end_time_s / report.wall_s if report.wall_s > 0 else math.nan,
+              "exit_codes": codes}
+    # Wall-clock numbers are kept apart: results.json must be identical between runs.
+    (run_dir / "timing.json").write_text(json.dumps(timing, indent=2))
+    return {"report": report, "timing": timing}

@@ -1,0 +1,119 @@
+"""Scenario files (TOML): everything a run needs, so users add their own without code.
+
+    name = "scenario3"
+    title = "…"
+    duration_s = 30.0
+    controllers = ["intsmc", "ntsmc"]      # presets of the FC (intsmc, ntsmc, vhg-ntsmc)
+    [trajectory]                           # kind = spiral | hover | circle | figure8 | waypoints | csv
+    kind = "spiral"
+    [initial]
+    error_ned_m = [-2.0, -2.0, -2.0]       # P(0) − P_r(0): the paper's initial error
+    [uncertainty]                          # the controllers' model factors (paper §4.1)
+    inertia_xyz = [1.5, 1.3, 0.7] …
+    [[gusts]]                              # "1-cos" gusts in the plant
+    axis = "north"; start_s = 8.0; duration_s = 12.0; peak_m_s = 6.0
+    [[faults]]                             # sent over MAVLink with their effect time
+    time_s = 10.0; rotor = 1; effectiveness = 0.5
+    [fc_params]                            # any FC parameter (docs/parameters.md)
+    FC_ALLOC = 0
+    [paper]                                # the paper's values, for the table
+    intsmc = { max_ep_after_5p9_m = 0.058 }
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from fc.quadrotor.controller_model import UncertaintyFactors
+from sitl_common.config_io import ConfigError, from_dict, load_toml
+
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+CONTROLLERS = ("intsmc", "ntsmc", "vhg-ntsmc")
+
+
+@dataclass(frozen=True)
+class Fault:
+    time_s: float
+    rotor: int  # 1..4, 0 = all
+    effectiveness: float
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.rotor, int) and 0 <= self.rotor <= 4):
+            raise ValueError(f"fault rotor must be 1..4 (0 = all), got {self.rotor}")
+        if not (math.isfinite(self.effectiveness) and 0.0 <= self.effectiveness <= 1.0):
+            raise ValueError(f"fault effectiveness must be in [0, 1], got {self.effectiveness}")
+        if not (math.isfinite(self.time_s) and self.time_s > 0.0):
+            raise ValueError(f"fault time must be > 0 s, got {self.time_s}")
+
+
+@dataclass(frozen=True)
+class Gust:
+    axis: str
+    start_s: float
+    duration_s: float
+    peak_m_s: float
+
+
+@dataclass(frozen=True)
+class Initial:
+    error_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    title: str
+    duration_s: float
+    controllers: tuple[str, ...]
+    trajectory: dict[str, Any]
+    initial: Initial = field(default_factory=Initial)
+    uncertainty: UncertaintyFactors = field(default_factory=UncertaintyFactors)
+    gusts: tuple[Gust, ...] = ()
+    faults: tuple[Fault, ...] = ()
+    fc_params: dict[str, float] = field(default_factory=dict)
+    paper: dict[str, Any] = field(default_factory=dict)
+    paper_section: str = ""
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.duration_s) and 0.0 < self.duration_s <= 3600.0):
+            raise ValueError(f"duration_s must be in (0, 3600], got {self.duration_s}")
+        unknown = [c for c in self.controllers if c not in CONTROLLERS]
+        if unknown or not self.controllers:
+            raise ValueError(f"controllers must be among {', '.join(CONTROLLERS)}, got {list(self.controllers)}")
+        if "kind" not in self.trajectory:
+            raise ValueError("[trajectory] needs kind = spiral | hover | circle | figure8 | waypoints | csv")
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """A shipped scenario by name (ground/scenarios/<name>.toml) or a TOML file by path."""
+    path = Path(name_or_path)
+    if not path.suffix:
+        path = SCENARIO_DIR / f"{name_or_path}.toml"
+    if not path.exists():
+        known = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
+        raise ConfigError(f"unknown scenario {name_or_path!r} (shipped: {known}; or give a .toml path)")
+    data = load_toml(path)
+    for key in ("trajectory", "fc_params", "paper"):
+        if key in data and not isinstance(data[key], dict):
+            raise ConfigError(f"{path}: [{key}] must be a table")
+    trajectory = data.pop("trajectory", None)
+    fc_params = data.pop("fc_params", {})
+    paper = data.pop("paper", {})
+    if trajectory is None:
+        raise ConfigError(f"{path}: a [trajectory] table is required")
+    if "csv" == trajectory.get("kind") and "path" in trajectory:
+        trajectory = dict(trajectory, path=str((path.parent / trajectory["path"]).resolve()))
+    data.setdefault("name", path.stem)
+    data.setdefault("title", data["name"])
+    data["source"] = str(path)
+    base = from_dict(Scenario, {**data, "trajectory": {"kind": "hover"}}, path.name)
+    for name, value in fc_params.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{path}: fc_params.{name} must be a number")
+    import dataclasses
+
+    return dataclasses.replace(base, trajectory=trajectory, fc_params=dict(fc_params), paper=paper)

@@ -1,0 +1,173 @@
+"""A scripted, deterministic flight through a flight controller (docs/scripted-runs.md).
+
+The FC starts with its clock held (`--script-hold`). The ground sends, for each slice of FC time,
+the trajectory's setpoints stamped with the FC time at which they apply (time_boot_ms) and any
+timed command, and only then moves the hold horizon past that slice. The FC never steps beyond
+what the ground has committed, and in lockstep the plant never steps beyond the FC, so the run
+is the same on any machine and at any speed.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from ground.link import GroundLink, LinkTimeout
+from ground.log import GroundLog
+from ground.trajectories import Trajectory
+from sitl_common.mavlink_io import mavlink
+from sitl_common.sim_protocol import FC_CMD_SCRIPT_HOLD, FC_COMPONENT_ID, SIM_CMD_ROTOR_EFFECTIVENESS, SYSTEM_ID
+
+CHUNK_S = 0.5  # setpoints sent per horizon extension
+LEAD_S = 1.0  # keep the horizon this far ahead of the FC
+FORCE_ARM = 21196
+
+
+@dataclass(frozen=True)
+class TimedFault:
+    time_s: float
+    rotor: int
+    effectiveness: float
+
+
+@dataclass
+class SessionReport:
+    end_time_s: float = 0.0
+    setpoints_sent: int = 0
+    statustexts: list[str] = field(default_factory=list)
+    crashed: bool = False
+    wall_s: float = 0.0
+
+
+def setpoint_message(t_s: float, sample) -> mavlink.MAVLink_set_position_target_local_ned_message:
+    p, v, a = sample.position_ned_m, sample.velocity_ned_m_s, sample.accel_ned_m_s2
+    return mavlink.MAVLink_set_position_target_local_ned_message(
+        round(t_s * 1000), SYSTEM_ID, FC_COMPONENT_ID, mavlink.MAV_FRAME_LOCAL_NED, 0,  # type_mask 0: all fields used
+        p[0], p[1], p[2], v[0], v[1], v[2], a[0], a[1], a[2], sample.yaw_rad, sample.yaw_rate_rad_s,
+    )
+
+
+class ScriptedSession:
+    def __init__(self, link: GroundLink, trajectory: Trajectory, duration_s: float, period_s: float,
+                 log: GroundLog | None, progress: Callable[[str], None] | None = None) -> None:
+        self.link = link
+        self.trajectory = trajectory
+        self.duration_s = duration_s
+        self.period_s = period_s
+        self.log = log
+        self.progress = progress
+        self.report = SessionReport()
+        self._sent_until_step = -1
+        self._horizon_ms = -1
+        link.listeners.append(self._heard)
+
+    # ------------------------------------------------------------------ logging what we hear
+    def _heard(self, msg) -> None:
+        kind = msg.get_type()
+        if kind == "STATUSTEXT":
+            self.report.statustexts.append(msg.text)
+            if "CRASH" in msg.text:
+                self.report.crashed = True
+            if self.log is not None:
+                self.log.write(self.log.statustext, self.link.fc_time_us, {"severity": msg.severity, "text": msg.text,
+                                                                           "src": [msg.get_srcSystem(), msg.get_srcComponent()]})
+        elif kind in ("LOCAL_POSITION_NED", "ATTITUDE") and self.log is not None:
+            self.log.write(self.log.telemetry, msg.time_boot_ms * 1000, {"type": kind, **{f: getattr(msg, f) for f in msg.get_fieldnames()}})
+
+    def _command(self, command: int, *params: float, component: int = FC_COMPONENT_ID, at_s: float = 0.0):
+        ack = self.link.command(command, *params, component=component, timeout_s=3.0)
+        if self.log is not None:
+            self.log.write(self.log.commands, round(at_s * 1e6), {
+                "command": command, "params": list(params), "component": component,
+                "result": ack.result, "result_param2": ack.result_param2,
+            })
+        return ack
+
+    # ------------------------------------------------------------------ the script
+    def _send_setpoints_until(self, t_end_s: float) -> None:
+        last_step = min(round(t_end_s / self.period_s), round(self.duration_s / self.period_s))
+        batch = []
+        for k in range(self._sent_until_step + 1, last_step + 1):
+            t = k * self.period_s
+            sample = self.trajectory.sample(t)
+            batch.append(setpoint_message(t, sample))
+            if self.log is not None:
+                t_us = round(t * 1e6)
+                self.log.write(self.log.reference, t_us, {
+                    "position_ned_m": sample.position_ned_m.tolist(), "velocity_ned_m_s": sample.velocity_ned_m_s.tolist(),
+                    "accel_ned_m_s2": sample.accel_ned_m_s2.tolist(), "yaw_rad": sample.yaw_rad,
+                    "yaw_rate_rad_s": sample.yaw_rate_rad_s, "yaw_accel_rad_s2": sample.yaw_accel_rad_s2,
+                })
+        self.link.send_many(batch)
+        self.report.setpoints_sent += len(batch)
+        self._sent_until_step = last_step
+
+    def _hold_until(self, t_s: float) -> None:
+        ms = round(t_s * 1000)
+        ack = self._command(FC_CMD_SCRIPT_HOLD, 1, ms, at_s=max(0.0, self._horizon_ms / 1000))
+        if ack.result != mavlink.MAV_RESULT_ACCEPTED:
+            raise RuntimeError(f"the FC refused the script horizon {ms} ms (result {ack.result})")
+        self._horizon_ms = ms
+
+    def start(self, faults: tuple[TimedFault, ...] = (), arm_timeout_s: float = 20.0) -> None:
+        """Everything at t = 0, while the clock is held before the first step."""
+        link = self.link
+        self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20_000)
+        self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, 20_000)
+        self._send_setpoints_until(LEAD_S)
+        # Arming needs the FC to have read the plant's first sensors: retry until it has.
+        deadline = time.monotonic() + arm_timeout_s
+        while True:
+            ack = self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, FORCE_ARM)
+            if ack.result == mavlink.MAV_RESULT_ACCEPTED:
+                break
+            if time.monotonic() > deadline:
+                raise RuntimeError("the FC did not accept arming (no sensor data from the plant?)")
+            link.poll(0.1)
+        ack = self._command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
+        if ack.result != mavlink.MAV_RESULT_ACCEPTED:
+            raise RuntimeError("the FC refused Offboard")
+        for fault in faults:
+            ack = self._command(SIM_CMD_ROTOR_EFFECTIVENESS, fault.rotor, fault.effectiveness, fault.time_s, at_s=0.0)
+            if ack.result != mavlink.MAV_RESULT_ACCEPTED:
+                raise RuntimeError(f"the plant refused the fault {fault} (result {ack.result})")
+        self._hold_until(LEAD_S)
+
+    def run(self) -> SessionReport:
+        wall0 = time.monotonic()
+        link = self.link
+        last_print = -1.0
+        end_ms = round(self.duration_s * 1000)
+        while True:
+            link.poll(0.05)
+            fc_s = link.fc_time_us / 1e6
+            if self._horizon_ms < end_ms and fc_s >= self._horizon_ms / 1000 - LEAD_S + CHUNK_S * 0.5:
+                target = min(self.duration_s, self._horizon_ms / 1000 + CHUNK_S)
+                self._send_setpoints_until(target)
+                self._hold_until(target)
+            if self.progress is not None and fc_s - last_print >= 1.0:
+                last_print = fc_s
+                self.progress(self._progress_line(fc_s))
+            if link.fc_time_us >= end_ms * 1000 and self._horizon_ms >= end_ms:
+                # The FC has answered its last step; let the plant log the step that follows
+                # before anything is stopped, so every run's logs end at the same step.
+                time.sleep(0.2)
+                break
+            if time.monotonic() - wall0 > 60.0 + 20.0 * self.duration_s:
+                raise LinkTimeout(f"the run did not reach {self.duration_s} s (FC at {fc_s:.2f} s)")
+        self.report.end_time_s = link.fc_time_us / 1e6
+        self.report.wall_s = time.monotonic() - wall0
+        return self.report
+
+    def _progress_line(self, fc_s: float) -> str:
+        pos = next((m for m in reversed(self.link.inbox) if m.get_type() == "LOCAL_POSITION_NED"), None)
+        if pos is None:
+            return f"t = {fc_s:6.2f} s"
+        ref = self.trajectory.sample(pos.time_boot_ms / 1000).position_ned_m
+        err = math.dist((pos.x, pos.y, pos.z), ref)
+        return f"t = {fc_s:6.2f} s   |e_p| = {err:7.3f} m" + ("   CRASHED" if self.report.crashed else "")
