@@ -31,7 +31,7 @@ import numpy as np
 from fc.quadrotor.cascade_config import ROTATIONAL_TABLE2, TRANSLATIONAL_TABLE2
 from sitl_common.airframe import BEBOP2
 from sitl_common.mcap_log import read_messages
-from sitl_common.rotations import wrap_pi
+from sitl_common.rotations import wrap_pi  # works on arrays too
 
 SRO_RECOVERED = 0.03  # the paper's ‖s_ro‖ bound after faults (§4.4)
 INNER_SETTLE_S = 1.5  # the paper's recovery window after each fault (§4.3)
@@ -106,7 +106,8 @@ def _load(run_dir: Path) -> RunData:
     for i, t in enumerate(times):
         conv = (fc.get(t) or {}).get("conversion")
         if conv:
-            eta_r[i] = (conv["roll_r"], conv["pitch_r"], conv["yaw_r"])
+            # ψ_r is the trajectory's heading (Eq. (34) takes the measured ψ as input).
+            eta_r[i] = (conv["roll_r"], conv["pitch_r"], ref[t]["yaw_rad"])
     return RunData(
         t=np.array(times) / 1e6,
         position=arr(plant, "position_ned_m", 3), velocity=arr(plant, "velocity_ned_m_s", 3),
@@ -182,9 +183,9 @@ def compute_metrics(run_dir: Path) -> dict:
     }
     # Inner loop, true attitude against the commands.
     eta_err_r = d.euler - d.eta_r
-    eta_err_r[:, 2] = np.vectorize(wrap_pi)(eta_err_r[:, 2]) if len(t) else eta_err_r[:, 2]
+    eta_err_r[:, 2] = wrap_pi(eta_err_r[:, 2])
     eta_err_c = d.euler - d.eta_c
-    eta_err_c[:, 2] = np.vectorize(wrap_pi)(eta_err_c[:, 2]) if len(t) else eta_err_c[:, 2]
+    eta_err_c[:, 2] = wrap_pi(eta_err_c[:, 2])
     eta_r_norm_deg = np.degrees(np.linalg.norm(eta_err_r, axis=1))
     eta_c_norm_deg = np.degrees(np.linalg.norm(eta_err_c, axis=1))
     e_tm = d.thrust_n / BEBOP2.mass_kg - d.thrust_per_mass_r

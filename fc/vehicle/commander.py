@@ -207,11 +207,17 @@ class Commander:
         self._hold_target: np.ndarray | None = None
         self._hold_yaw = math.nan
         self._failsafe = False
+        self._last_yaw_setpoint: tuple[int, float] | None = None  # (apply time µs, yaw rate)
 
     # ================================================================== status
     @property
     def config(self) -> CommanderConfig:
         return self._cfg
+
+    def reconfigure(self, config: CommanderConfig) -> None:
+        """New limits, timeouts or blending between steps (parameter changes, scripted sessions);
+        the state machine and the generators' states are kept."""
+        self._cfg = config
 
     @property
     def armed(self) -> bool:
@@ -627,7 +633,15 @@ class Commander:
             if self._yaw_gen != _FOLLOW:
                 self._yaw_follow.reset([r.yaw_rad], [r.yaw_rate_rad_s], [r.yaw_accel_rad_s2], self._ref_time_us)
                 self._yaw_gen = _FOLLOW
-            self._yaw_follow.set_setpoint([sp.yaw_rad], [sp.yaw_rate_rad_s], [0.0], timed.apply_time_us, now_us, blend)
+            # SET_POSITION_TARGET_LOCAL_NED has no yaw acceleration: differentiate the streamed
+            # yaw rate (backward difference over a short gap), so a densely streamed heading is
+            # followed as sent instead of being blended (which lags).
+            yaw_accel = 0.0
+            last = self._last_yaw_setpoint
+            if last is not None and 0 < timed.apply_time_us - last[0] <= 100_000:
+                yaw_accel = (sp.yaw_rate_rad_s - last[1]) / ((timed.apply_time_us - last[0]) * 1e-6)
+            self._last_yaw_setpoint = (timed.apply_time_us, sp.yaw_rate_rad_s)
+            self._yaw_follow.set_setpoint([sp.yaw_rad], [sp.yaw_rate_rad_s], [yaw_accel], timed.apply_time_us, now_us, blend)
         else:
             yaw = self._use_yaw_smooth()
             if sp.uses_yaw:

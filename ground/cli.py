@@ -1,0 +1,366 @@
+"""`ground` (console script, `python -m ground`): fly trajectories, inject faults, run the paper's
+scenarios over MAVLink and turn their logs into tables and figures."""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+SCENARIOS_DEMO = (("scenario1", None), ("scenario2", None), ("scenario3", None), ("section4_4", None))
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ground", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    fly = sub.add_parser("fly", help="fly a trajectory through a running flight controller (like a ground station)")
+    _link_args(fly)
+    fly.add_argument("--trajectory", default="spiral", help="spiral | hover | circle | figure8 | waypoints | csv (default %(default)s)")
+    fly.add_argument("--waypoints", help='for waypoints: "t,n,e,d,yaw_deg; t,n,e,d,yaw_deg; ..." (first t = 0)')
+    fly.add_argument("--csv", type=Path, help="for csv: file with t_s,north_m,east_m,down_m[,yaw_deg]")
+    fly.add_argument("--duration", type=float, help="seconds of FC time (default: the trajectory's)")
+    fly.add_argument("--rate", type=float, default=50.0, help="setpoints per second of FC time (default %(default)s)")
+    fly.add_argument("--takeoff-alt", type=float, default=2.0, help="takeoff height above home if on the ground (m)")
+    fly.add_argument("--land", action="store_true", help="land at the end (default: hold)")
+
+    fault = sub.add_parser("fault", help="set a rotor's effectiveness μ (0 = lost, 1 = healthy) through the FC")
+    _link_args(fault)
+    fault.add_argument("--rotor", type=int, required=True, help="rotor 1..4 (paper numbering), 0 = all")
+    fault.add_argument("--effectiveness", type=float, help="μ in [0, 1] (default 0: rotor off)")
+    fault.add_argument("--clear", action="store_true", help="μ = 1 (healthy)")
+    fault.add_argument("--at", type=float, help="simulated time (s) at which it takes effect (default: now)")
+
+    sc = sub.add_parser("scenario", help="run a scenario with the real plant and FC processes in lockstep")
+    sc.add_argument("scenario", help="scenario1 | scenario2 | scenario3 | section4_4 | path/to/file.toml")
+    sc.add_argument("--controller", default="all", help="intsmc | ntsmc | vhg-ntsmc | all (the scenario's list; default)")
+    sc.add_argument("--duration", type=float, help="shorten the run (simulated s)")
+    sc.add_argument("--log-dir", type=Path, default=Path("logs"), help="parent of the run directories (default %(default)s)")
+    sc.add_argument("--run-name", help="run directory name (default <scenario>-<UTC time>)")
+    sc.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="extra FC parameter for this run")
+    sc.add_argument("--search-gains", action="store_true",
+                    help="§4.4: search the lowest inner-loop multipliers c1, c2 keeping NTSMC alive (many runs)")
+    sc.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    sc.add_argument("--quiet", action="store_true", help="no progress lines")
+
+    rep = sub.add_parser("report", help="recompute results.json and figures of a run from its MCAP logs alone")
+    rep.add_argument("run", type=Path, help="a run directory (with plant.mcap, fc.mcap, ground.mcap) or a parent of several")
+    rep.add_argument("--no-figures", action="store_true")
+
+    demo = sub.add_parser("demo", help="the paper's Scenarios 1-3 and §4.4 with every controller; table and figures")
+    demo.add_argument("--log-dir", type=Path, default=Path("logs"))
+    demo.add_argument("--duration", type=float, help="shorten every run (simulated s; default: the paper's 30 s)")
+    demo.add_argument("--quiet", action="store_true")
+    return p
+
+
+def _link_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--listen-port", type=int, default=14550, help="UDP port the FC sends to (its GCS link; default %(default)s)")
+    p.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the FC (default %(default)s)")
+
+
+class CliError(Exception):
+    pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return {"fly": _fly, "fault": _fault, "scenario": _scenario, "report": _report, "demo": _demo}[args.command](args)
+    except CliError as exc:
+        print(f"ground: {exc}", file=sys.stderr)
+        return 2
+    except (ValueError, OSError) as exc:
+        print(f"ground: {exc}", file=sys.stderr)
+        return 2
+    except TimeoutError as exc:
+        print(f"ground: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+
+
+# ---------------------------------------------------------------------------- fly / fault
+def _connect(args):
+    from ground.link import GroundLink, LinkTimeout
+
+    try:
+        link = GroundLink(listen_port=args.listen_port)
+    except OSError as exc:
+        raise CliError(f"cannot listen on UDP {args.listen_port}: {exc.strerror} (is a ground station already using it?)")
+    try:
+        link.connect(args.timeout)
+    except LinkTimeout:
+        link.close()
+        raise TimeoutError(f"no flight controller heard on UDP {args.listen_port} within {args.timeout:g} s "
+                           "(start one: python -m fc --plant 127.0.0.1:4560)")
+    return link
+
+
+def _fault(args) -> int:
+    from sitl_common.mavlink_io import mavlink
+    from sitl_common.sim_protocol import SIM_CMD_ROTOR_EFFECTIVENESS
+
+    if not 0 <= args.rotor <= 4:
+        raise CliError(f"rotor must be 1..4 (0 = all), got {args.rotor}")
+    mu = 1.0 if args.clear else (0.0 if args.effectiveness is None else args.effectiveness)
+    if not (math.isfinite(mu) and 0.0 <= mu <= 1.0):
+        raise CliError(f"effectiveness must be in [0, 1], got {mu:g}")
+    if args.at is not None and not (math.isfinite(args.at) and args.at >= 0):
+        raise CliError("--at must be a simulated time ≥ 0 s")
+    link = _connect(args)
+    try:
+        ack = link.command(SIM_CMD_ROTOR_EFFECTIVENESS, args.rotor, mu, args.at or 0.0, timeout_s=3.0)
+    finally:
+        link.close()
+    if ack.result != mavlink.MAV_RESULT_ACCEPTED:
+        raise CliError(f"refused (MAV_RESULT {ack.result})")
+    which = "all rotors" if args.rotor == 0 else f"rotor {args.rotor}"
+    print(f"{which}: effectiveness {mu:g} from t = {ack.result_param2 / 1000:.3f} s")
+    return 0
+
+
+def _trajectory_from_args(args):
+    from ground.trajectories import make_trajectory
+
+    if args.trajectory == "waypoints":
+        if not args.waypoints:
+            raise CliError('--trajectory waypoints needs --waypoints "t,n,e,d,yaw; ..."')
+        try:
+            points = [[float(x) for x in p.split(",")] for p in args.waypoints.split(";") if p.strip()]
+        except ValueError:
+            raise CliError(f"cannot read --waypoints {args.waypoints!r}") from None
+        return make_trajectory("waypoints", points=points)
+    if args.trajectory == "csv":
+        if not args.csv:
+            raise CliError("--trajectory csv needs --csv FILE")
+        return make_trajectory("csv", path=args.csv)
+    return make_trajectory(args.trajectory)
+
+
+def _fly(args) -> int:
+    from ground.session import setpoint_message
+    from sitl_common.mavlink_io import mavlink
+
+    trajectory = _trajectory_from_args(args)
+    duration = args.duration or trajectory.duration_s
+    if not (math.isfinite(args.rate) and 1.0 <= args.rate <= 500.0):
+        raise CliError("--rate must be between 1 and 500 setpoints per second")
+    link = _connect(args)
+    try:
+        link.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 1e6 / args.rate)
+        state = link.wait_for("EXTENDED_SYS_STATE", 5.0, keep=True)
+        if state.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND:
+            print(f"taking off to {args.takeoff_alt:g} m")
+            _check(link.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan), "takeoff")
+            _check(link.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), "arming")
+            _wait_height(link, args.takeoff_alt * 0.8, 60.0)
+        else:
+            _check(link.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196), "arming")
+        # PX4 needs setpoints streaming before Offboard is accepted.
+        t0 = link.fc_time_us / 1e6
+        link.send(setpoint_message(0.0, trajectory.sample(0.0)))
+        link.poll(0.1)
+        _check(link.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0), "offboard")
+        print(f"offboard: flying {args.trajectory} for {duration:g} s")
+        next_send = 0.0
+        last_print = -1.0
+        while True:
+            link.poll(0.02)
+            tau = link.fc_time_us / 1e6 - t0
+            if tau >= duration:
+                break
+            if tau >= next_send:
+                sample = trajectory.sample(tau)
+                link.send(setpoint_message(link.fc_time_us / 1e6, sample))
+                next_send = tau + 1.0 / args.rate
+            if tau - last_print >= 1.0:
+                last_print = tau
+                pos = next((m for m in reversed(link.inbox) if m.get_type() == "LOCAL_POSITION_NED"), None)
+                if pos is not None:
+                    err = math.dist((pos.x, pos.y, pos.z), trajectory.sample(tau).position_ned_m)
+                    print(f"t = {link.fc_time_us / 1e6:7.2f} s  |e_p| = {err:6.3f} m", flush=True)
+        mode = (mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) if args.land else (
+            mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 3)
+        _check(link.command(*mode), "land" if args.land else "hold")
+        print("done: " + ("landing" if args.land else "holding"))
+        return 0
+    finally:
+        link.close()
+
+
+def _check(ack, what: str) -> None:
+    from sitl_common.mavlink_io import mavlink
+
+    if ack.result != mavlink.MAV_RESULT_ACCEPTED:
+        raise CliError(f"the FC refused {what} (MAV_RESULT {ack.result})")
+
+
+def _wait_height(link, height_m: float, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        pos = link.wait_for("LOCAL_POSITION_NED", timeout_s)
+        if -pos.z >= height_m:
+            return
+    raise TimeoutError("takeoff did not reach its height")
+
+
+# ---------------------------------------------------------------------------- scenarios
+def _controllers(scenario, choice: str) -> list[str]:
+    from ground.scenario import CONTROLLERS
+
+    if choice == "all":
+        return list(scenario.controllers)
+    if choice not in CONTROLLERS:
+        raise CliError(f"unknown controller {choice!r}: choose intsmc, ntsmc, vhg-ntsmc or all")
+    return [choice]
+
+
+def _params(items: list[str]) -> dict[str, float]:
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise CliError(f"--param expects NAME=VALUE, got {item!r}") from None
+        if not sep:
+            raise CliError(f"--param expects NAME=VALUE, got {item!r}")
+    return out
+
+
+def _run(scenario, controller, run_dir, duration, params, quiet, figures) -> dict:
+    from ground.figures import figure_set
+    from ground.metrics import write_results
+    from ground.runner import run_scenario
+
+    progress = None if quiet else (lambda line: print(f"  [{controller}] {line}", flush=True))
+    out = run_scenario(scenario, controller, run_dir, duration_s=duration, extra_params=params, progress=progress)
+    results = write_results(run_dir, scenario.paper)
+    if figures:
+        figure_set(run_dir)
+    rtf = out["timing"]["real_time_factor"]
+    print(f"  {controller}: {'CRASHED at %.2f s' % results['crash_time_s'] if results['crashed'] else 'flew'}; "
+          f"{out['timing']['simulated_s']:.1f} s simulated at {rtf:.1f}× real time → {run_dir}", flush=True)
+    return results
+
+
+def _scenario(args) -> int:
+    from ground.figures import comparison_set
+    from ground.report import table
+    from ground.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    if args.duration is not None and not (math.isfinite(args.duration) and 0 < args.duration <= scenario.duration_s):
+        raise CliError(f"--duration must be in (0, {scenario.duration_s:g}] s")
+    params = _params(args.param)
+    if args.search_gains:
+        return _search_gains(scenario, args, params)
+    base = args.log_dir / (args.run_name or f"{scenario.name}-{_stamp()}")
+    results, dirs = [], []
+    for controller in _controllers(scenario, args.controller):
+        run_dir = base / controller
+        dirs.append(run_dir)
+        results.append(_run(scenario, controller, run_dir, args.duration, params, args.quiet, not args.no_figures))
+    if len(dirs) > 1 and not args.no_figures:
+        comparison_set(dirs, base, "compare")
+    print()
+    print(table(results, markdown=False))
+    return 0
+
+
+def _search_gains(scenario, args, params) -> int:
+    """The lowest (c1, c2) keeping NTSMC alive: c2 over a grid, for each the lowest c1 by bisection."""
+    base = args.log_dir / (args.run_name or f"{scenario.name}-gain-search-{_stamp()}")
+    found = []
+    for c2 in (1.0, 2.0, 5.0, 10.0, 20.0, 40.0):
+        lo, hi = 1.0, 32.0
+        survives_hi = _survives(scenario, base, c2, hi, args, params)
+        if not survives_hi:
+            found.append({"c2": c2, "c1_min": None})
+            print(f"  c2 = {c2:g}: no c1 ≤ {hi:g} survives")
+            continue
+        if _survives(scenario, base, c2, lo, args, params):
+            found.append({"c2": c2, "c1_min": lo})
+            print(f"  c2 = {c2:g}: survives already at c1 = {lo:g}")
+            continue
+        while hi / lo > 1.15:
+            mid = math.sqrt(lo * hi)
+            if _survives(scenario, base, c2, mid, args, params):
+                hi = mid
+            else:
+                lo = mid
+        found.append({"c2": c2, "c1_min": hi})
+        print(f"  c2 = {c2:g}: lowest surviving c1 ≈ {hi:.2f} (dies at {lo:.2f})")
+    (base / "gain_search.json").write_text(json.dumps({"scenario": scenario.name, "paper": {"c1": 12, "c2": 20},
+                                                        "results": found}, indent=2))
+    print(f"written {base / 'gain_search.json'}")
+    return 0
+
+
+def _survives(scenario, base, c2, c1, args, params) -> bool:
+    run_dir = base / f"c1_{c1:.3f}_c2_{c2:g}"
+    res = _run(scenario, "ntsmc", run_dir, args.duration, {**params, "RO_K1_MULT": c1, "RO_K2_MULT": c2}, True, False)
+    return not res["crashed"]
+
+
+def _report(args) -> int:
+    from ground.figures import figure_set
+    from ground.metrics import write_results
+    from ground.report import table
+    from ground.scenario import load_scenario
+
+    if not args.run.exists():
+        raise CliError(f"no such run directory: {args.run}")
+    dirs = [args.run] if (args.run / "run.json").exists() else sorted(p.parent for p in args.run.rglob("run.json"))
+    if not dirs:
+        raise CliError(f"{args.run}: no run.json found (not a run directory)")
+    results = []
+    for run_dir in dirs:
+        info = json.loads((run_dir / "run.json").read_text())
+        paper = {}
+        try:
+            paper = load_scenario(info.get("source") or info["scenario"]).paper
+        except Exception:
+            pass
+        results.append(write_results(run_dir, paper))
+        if not args.no_figures:
+            figure_set(run_dir)
+    print(table(results, markdown=False))
+    return 0
+
+
+def _demo(args) -> int:
+    from ground.figures import comparison_set
+    from ground.report import table
+    from ground.scenario import load_scenario
+
+    base = args.log_dir / f"demo-{_stamp()}"
+    all_results = []
+    for name, _ in SCENARIOS_DEMO:
+        scenario = load_scenario(name)
+        print(f"{scenario.title}", flush=True)
+        dirs = []
+        for controller in scenario.controllers:
+            run_dir = base / name / controller
+            dirs.append(run_dir)
+            all_results.append(_run(scenario, controller, run_dir, args.duration, {}, args.quiet, True))
+        comparison_set(dirs, base / name, "compare")
+    text = table(all_results, markdown=False)
+    (base / "results.md").write_text(table(all_results, markdown=True) + "\n")
+    print()
+    print(text)
+    print(f"\nlogs, results.json and figures: {base}")
+    return 0
+
+
+def _stamp() -> str:
+    return _dt.datetime.now(_dt.UTC).strftime("%Y%m%d-%H%M%S")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,180 @@
+"""The paper's figure set for a run, and side-by-side comparisons, as PNG (matplotlib, Agg).
+
+Every figure is drawn from the logs (ground.metrics._load), so `ground report` redraws them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ground.metrics import RunData, _load  # noqa: E402
+
+_LABELS = {"intsmc": "INTSMC", "ntsmc": "NTSMC", "vhg-ntsmc": "VHG-NTSMC"}
+
+
+def _label(d: RunData) -> str:
+    return _LABELS.get(d.run["controller"], d.run["controller"])
+
+
+def _fault_lines(ax, d: RunData) -> None:
+    for f in d.run.get("faults", []):
+        if f["time_s"] <= d.t[-1]:
+            ax.axvline(f["time_s"], color="0.6", lw=0.8, ls=":")
+
+
+def figure_set(run_dir: Path) -> list[Path]:
+    d = _load(run_dir)
+    out = []
+    out.append(_trajectory_3d([d], run_dir / "fig_trajectory_3d.png"))
+    out.append(_position([d], run_dir / "fig_position_errors.png"))
+    out.append(_attitude(d, run_dir / "fig_attitude_thrust.png"))
+    out.append(_rotors([d], run_dir / "fig_rotor_speeds.png"))
+    out.append(_residuals([d], run_dir / "fig_residual_perturbations.png"))
+    out.append(_inner_sliding([d], run_dir / "fig_inner_sliding.png"))
+    if np.nanmax(np.abs(d.wind)) > 0:
+        out.append(_gusts(d, run_dir / "fig_gusts.png"))
+    return out
+
+
+def comparison_set(run_dirs: list[Path], out_dir: Path, stem: str) -> list[Path]:
+    runs = [_load(r) for r in run_dirs]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return [
+        _trajectory_3d(runs, out_dir / f"{stem}_trajectory_3d.png"),
+        _position(runs, out_dir / f"{stem}_position_errors.png"),
+        _rotors(runs, out_dir / f"{stem}_rotor_speeds.png"),
+        _residuals(runs, out_dir / f"{stem}_residual_perturbations.png"),
+        _inner_sliding(runs, out_dir / f"{stem}_inner_sliding.png"),
+    ]
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _trajectory_3d(runs: list[RunData], path: Path) -> Path:
+    fig = plt.figure(figsize=(6.5, 5.5))
+    ax = fig.add_subplot(projection="3d")
+    d0 = runs[0]
+    ax.plot(d0.ref_p[:, 0], d0.ref_p[:, 1], -d0.ref_p[:, 2], "k--", lw=1.2, label="reference")
+    for d in runs:
+        ax.plot(d.position[:, 0], d.position[:, 1], -d.position[:, 2], lw=1.2, label=_label(d))
+    ax.set_xlabel("x north [m]")
+    ax.set_ylabel("y east [m]")
+    ax.set_zlabel("height −z [m]")
+    ax.legend(loc="upper left")
+    ax.set_title(d0.run["scenario"])
+    return _save(fig, path)
+
+
+def _position(runs: list[RunData], path: Path) -> Path:
+    from ground.metrics import _gains, _sig
+
+    fig, axes = plt.subplots(3, 2, figsize=(10, 7), sharex=True)
+    for d in runs:
+        e = d.position - d.ref_p
+        lam, gam = _gains(d.run, "tr")
+        s = e + lam * _sig(d.velocity - d.ref_v, gam)
+        for i, a in enumerate("xyz"):
+            axes[i, 0].plot(d.t, e[:, i], lw=1, label=_label(d))
+            axes[i, 1].plot(d.t, s[:, i], lw=1, label=_label(d))
+            axes[i, 0].set_ylabel(f"e_{a} [m]")
+            axes[i, 1].set_ylabel(f"s_{a} [m]")
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+        _fault_lines(ax, runs[0])
+    axes[0, 0].legend()
+    axes[0, 0].set_title("position error e_p = P − P_r")
+    axes[0, 1].set_title("sliding variable s_p (Eq. 3)")
+    axes[-1, 0].set_xlabel("t [s]")
+    axes[-1, 1].set_xlabel("t [s]")
+    return _save(fig, path)
+
+
+def _attitude(d: RunData, path: Path) -> Path:
+    fig, axes = plt.subplots(4, 1, figsize=(8, 8), sharex=True)
+    names = ["φ [deg]", "θ [deg]", "ψ [deg]"]
+    for i in range(3):
+        axes[i].plot(d.t, np.degrees(d.euler[:, i]), lw=1, label="η")
+        axes[i].plot(d.t, np.degrees(d.eta_r[:, i]), lw=1, ls="--", label="η_r (Eq. 34)")
+        axes[i].set_ylabel(names[i])
+    axes[3].plot(d.t, d.thrust_n / 0.389, lw=1, label="T/m")
+    axes[3].plot(d.t, d.thrust_per_mass_r, lw=1, ls="--", label="T_r/m")
+    axes[3].set_ylabel("T/m [m/s²]")
+    axes[3].set_xlabel("t [s]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+        _fault_lines(ax, d)
+    axes[0].set_title(f"attitude and thrust tracking, {_label(d)}")
+    return _save(fig, path)
+
+
+def _rotors(runs: list[RunData], path: Path) -> Path:
+    fig, axes = plt.subplots(1, len(runs), figsize=(5.5 * len(runs), 3.8), squeeze=False, sharey=True)
+    for ax, d in zip(axes[0], runs):
+        for i in range(4):
+            ax.plot(d.t, d.rotor_speed[:, i], lw=0.8, label=f"ω{i + 1}")
+        ax.axhline(1200, color="r", lw=0.6)
+        ax.axhline(300, color="r", lw=0.6)
+        ax.set_title(f"rotor speeds, {_label(d)}")
+        ax.set_xlabel("t [s]")
+        ax.grid(alpha=0.3)
+        _fault_lines(ax, d)
+    axes[0, 0].set_ylabel("ω [rad/s]")
+    axes[0, 0].legend(fontsize=8)
+    return _save(fig, path)
+
+
+def _residuals(runs: list[RunData], path: Path) -> Path:
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for d in runs:
+        axes[0].plot(d.t, np.linalg.norm(d.eps_outer, axis=1), lw=0.8, label=_label(d))
+        axes[1].plot(d.t, np.linalg.norm(d.eps_inner[:, :3], axis=1), lw=0.8, label=_label(d))
+    axes[0].set_ylabel("‖ε_V‖ [m/s²]")
+    axes[1].set_ylabel("‖ε_pqr‖ [rad/s²]")
+    axes[0].set_title("residual perturbations ε = ÿ − (v_eq + v_s) (Eq. 8/15)")
+    for ax in axes:
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+        ax.legend()
+        _fault_lines(ax, runs[0])
+    axes[1].set_xlabel("t [s]")
+    return _save(fig, path)
+
+
+def _inner_sliding(runs: list[RunData], path: Path) -> Path:
+    fig, axes = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
+    names = ["s_p", "s_q", "s_r", "s_T/m"]
+    for d in runs:
+        for i in range(4):
+            axes[i].plot(d.t, d.s_inner_fc[:, i], lw=0.8, label=_label(d))
+    for i, ax in enumerate(axes):
+        ax.set_ylabel(names[i])
+        ax.grid(alpha=0.3)
+        _fault_lines(ax, runs[0])
+    axes[0].legend()
+    axes[0].set_title("inner-loop sliding variables (as the FC computed them)")
+    axes[-1].set_xlabel("t [s]")
+    return _save(fig, path)
+
+
+def _gusts(d: RunData, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(8, 3))
+    for i, a in enumerate(("north", "east", "down")):
+        ax.plot(d.t, d.wind[:, i], label=a)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("V_w [m/s]")
+    ax.set_title("gust velocities in the inertial frame")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return _save(fig, path)
