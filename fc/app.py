@@ -26,11 +26,11 @@ from fc.links.udp_link import Link, LinkConfig, MavlinkPort
 from fc.log import FcLog, message_fields
 from fc.quadrotor.cascade import Cascade
 from fc.vehicle.params import ParameterStore, ParamProtocol
-from fc.vehicle.vehicle import Vehicle
+from fc.vehicle.vehicle import Vehicle, commander_config
 from sitl_common.airframe import BEBOP2, Airframe
 from sitl_common.config_io import to_dict
 from sitl_common.mavlink_io import LOOPBACK, mavlink
-from sitl_common.sim_protocol import FC_COMPONENT_ID, PLANT_COMMANDS, PLANT_COMPONENT_ID, SYSTEM_ID
+from sitl_common.sim_protocol import FC_CMD_SCRIPT_HOLD, FC_COMPONENT_ID, PLANT_COMMANDS, PLANT_COMPONENT_ID, SYSTEM_ID
 
 WALL_HEARTBEAT_S = 1.0  # heartbeats keep flowing in wall time while the clock is held
 
@@ -74,6 +74,8 @@ class FlightController:
                                tuple(self.ports))
         if config.hold_at_start:
             self.vehicle.session_horizon_us = -1
+            self.vehicle.commander.reconfigure(
+                commander_config(self.params, self.vehicle.hover_rotor_speed_rad_s, scripted=True))
         self.selector = selectors.DefaultSelector()
         self.selector.register(self.plant.endpoint.sock, selectors.EVENT_READ, "plant")
         for name, port in self.ports.items():
@@ -212,13 +214,17 @@ class FlightController:
                 self.notify("warning", f"unparseable datagram on {link_name}: {exc}")
                 continue
             for msg in messages:
-                self._handle_gcs_message(link_name, datagram.sender, msg)
+                try:
+                    self._handle_gcs_message(link_name, datagram.sender, msg)
+                except Exception as exc:  # noqa: BLE001 - one bad message must not bring the vehicle down
+                    self.notify("error", f"{msg.get_type()} on {link_name} not handled: {type(exc).__name__}: {exc}")
 
     def _handle_gcs_message(self, link_name: str, sender: tuple[str, int], msg) -> None:
         kind = msg.get_type()
         if kind == "BAD_DATA":
             return
-        if self.log is not None and kind != "HEARTBEAT":
+        if self.log is not None and kind not in ("HEARTBEAT", "SET_POSITION_TARGET_LOCAL_NED"):
+            # (setpoints are in ground.mcap and, once applied, in /fc/control's reference)
             self.log.write(self.log.mavlink_in, self.time_us, {"link": link_name, **message_fields(msg)})
         port = self.ports[link_name]
         target_component = getattr(msg, "target_component", None)
@@ -251,7 +257,9 @@ class FlightController:
         replies = self.vehicle.handle(msg, self.time_us, link_name)
         if replies:
             port.send(replies, sender)
-        if self.log is not None and kind in ("COMMAND_LONG", "COMMAND_INT", "SET_MODE"):
+        # Script-hold commands pace the clock; they arrive at wall-clock-dependent FC times, so
+        # they stay in /fc/mavlink/in only and /fc/commands stays deterministic.
+        if self.log is not None and kind in ("COMMAND_LONG", "COMMAND_INT", "SET_MODE") and getattr(msg, "command", None) != FC_CMD_SCRIPT_HOLD:
             results = [message_fields(r) for r in replies if r.get_type() == "COMMAND_ACK"]
             self.log.write(self.log.commands, self.time_us, {"link": link_name, "command": message_fields(msg), "results": results})
         for event in self.vehicle.drain_events():

@@ -74,12 +74,12 @@ def main(argv: list[str] | None = None) -> int:
     except CliError as exc:
         print(f"ground: {exc}", file=sys.stderr)
         return 2
+    except TimeoutError as exc:  # (an OSError: caught first) the FC or a run did not answer
+        print(f"ground: {exc}", file=sys.stderr)
+        return 1
     except (ValueError, OSError) as exc:
         print(f"ground: {exc}", file=sys.stderr)
         return 2
-    except TimeoutError as exc:
-        print(f"ground: {exc}", file=sys.stderr)
-        return 1
     except KeyboardInterrupt:
         return 130
 

@@ -1,0 +1,101 @@
+"""The ground script end to end: real plant and FC processes in lockstep, driven over MAVLink."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from sitl_common.mcap_log import read_messages, read_topic
+from tests.support.processes import REPO
+
+SHORT_S3 = str(REPO / "tests" / "scenarios" / "short_s3.toml")
+
+
+def ground(*args: str, timeout: float = 240.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "ground", *args], cwd=REPO, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def short_runs(tmp_path_factory):
+    """The short Scenario 3, flown twice with the same files and code."""
+    base = tmp_path_factory.mktemp("ground")
+    out = []
+    for name in ("a", "b"):
+        result = ground("scenario", SHORT_S3, "--log-dir", str(base), "--run-name", name, "--quiet")
+        assert result.returncode == 0, result.stderr + result.stdout
+        out.append(base / name / "intsmc")
+    return out
+
+
+def test_short_scenario_flies_and_writes_everything(short_runs):
+    run = short_runs[0]
+    for name in ("plant.mcap", "fc.mcap", "ground.mcap", "results.json", "run.json", "fig_trajectory_3d.png",
+                 "fig_position_errors.png", "fig_attitude_thrust.png", "fig_rotor_speeds.png", "fig_gusts.png"):
+        assert (run / name).exists(), name
+    results = json.loads((run / "results.json").read_text())
+    assert results["crashed"] is False
+    assert results["steps"] == 1501  # 0 … 3 s at 500 Hz, from the logs
+    # The vehicle converges from its 0.87 m initial error despite the gust and the fault.
+    assert results["outer"]["max_sp_m"] > 0.5
+    assert results["max_wind_m_s"] == pytest.approx(3.0, abs=1e-3)
+
+
+def test_scenario_runs_are_deterministic(short_runs):
+    a, b = (json.loads((r / "results.json").read_text()) for r in short_runs)
+    assert a == b
+    for log in ("plant.mcap", "fc.mcap"):
+        # Everything but the channels stamped on arrival (docs/scripted-runs.md).
+        msgs = [[(t, topic, m) for topic, t, m in read_messages(r / log)
+                 if topic not in ("/fc/mavlink/in", "/plant/commands")] for r in short_runs]
+        assert msgs[0] == msgs[1], log
+
+
+def test_fault_reaches_the_plant_at_the_stated_time(short_runs):
+    events = read_topic(short_runs[0] / "plant.mcap", "/plant/events")
+    assert [(round(m["t_s"], 6), m["event"]["rotor"], m["event"]["effectiveness"]) for _, m in events] == [(1.5, 1, 0.5)]
+    states = {round(m["t_s"], 6): m["effectiveness"][0] for _, m in read_topic(short_runs[0] / "plant.mcap", "/plant/state")}
+    assert states[1.498] == 1.0 and states[1.5] == 0.5
+
+
+def test_report_reproduces_results_from_the_logs(short_runs, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(short_runs[0], copy)
+    original = (copy / "results.json").read_text()
+    (copy / "results.json").unlink()
+    for png in copy.glob("*.png"):
+        png.unlink()
+    result = ground("report", str(copy))
+    assert result.returncode == 0, result.stderr
+    assert (copy / "results.json").read_text() == original
+    assert (copy / "fig_trajectory_3d.png").exists()
+    assert "short_s3" in result.stdout
+
+
+@pytest.mark.parametrize("args, message", [
+    (("scenario", "no_such_scenario"), "unknown scenario"),
+    (("scenario", "scenario1", "--controller", "pid"), "unknown controller"),
+    (("fault", "--rotor", "5", "--effectiveness", "0.5"), "rotor must be 1..4"),
+    (("fault", "--rotor", "1", "--effectiveness", "1.7"), "effectiveness must be in [0, 1]"),
+    (("fly", "--trajectory", "zigzag", "--timeout", "1"), "unknown trajectory"),
+    (("report", "/nonexistent/run"), "no such run directory"),
+])
+def test_bad_input_gets_one_line_and_nonzero_exit(args, message):
+    result = ground(*args, timeout=60)
+    assert result.returncode != 0
+    assert message in result.stderr
+    assert "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_unreachable_fc_is_a_clear_error():
+    from ground.processes import free_udp_port
+
+    result = ground("fault", "--rotor", "1", "--listen-port", str(free_udp_port()), "--timeout", "1", timeout=60)
+    assert result.returncode == 1
+    assert "no flight controller heard" in result.stderr and "Traceback" not in result.stderr
