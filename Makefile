@@ -1,21 +1,25 @@
-# Two entry points (see README.md): `make demo` and `make test`.
+# The two entry points (README.md): `make demo` and `make test`. Only Python ≥ 3.11 and make needed.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
-STAMP := $(VENV)/.installed
+STAMP := $(VENV)/.installed-$(shell cat pyproject.toml Makefile | cksum | cut -d' ' -f1)
 
 .PHONY: setup demo test bench clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
+	# MAVProxy for the real-client tests: its GUI dependencies are not needed headless, so it is
+	# installed without them, plus the few modules it imports at start (mavlink-interop.md).
+	$(PY) -m pip install --quiet --no-deps 'mavproxy==1.8.75' pyserial pynmeagps defusedxml
+	rm -f $(VENV)/.installed-*
 	touch $(STAMP)
 
 setup: $(STAMP)
 
 demo: $(STAMP)
-	$(PY) -m plant_sitl demo --log-dir logs
+	$(PY) -m ground demo --log-dir logs
 
 test: $(STAMP)
 	$(PY) -m pytest -n 2 tests
@@ -25,4 +29,4 @@ bench: $(STAMP)
 	$(PY) bench/run_all.py
 
 clean:
-	rm -rf $(VENV) logs/*/
+	rm -rf $(VENV)
