@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ground.trajectories import Hover, Spiral
-from tests.support.inprocess import SCENARIO3_FAULTS, fly, preset
+from ground.inprocess import SCENARIO3_FAULTS, fly, preset
 
 
 def test_hover_hold_is_still_within_millimetres():

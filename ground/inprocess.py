@@ -1,5 +1,7 @@
 """The plant's simulator and the FC's estimator + cascade coupled in one process, step by step,
-with the same data path as over MAVLink minus the sockets (for control-law tests)."""
+with the same data path as over MAVLink minus the sockets and the MAVLink float32 rounding:
+for control-law tests and quick studies (`python -m ground.inprocess` runs the ablations of
+docs/controller.md). The scenarios themselves fly the three-process stack (`ground scenario`)."""
 
 from __future__ import annotations
 
@@ -74,3 +76,31 @@ def fly(trajectory, cascade_config: CascadeConfig, duration_s: float, *, initial
 
 def preset(name: str, **changes) -> CascadeConfig:
     return dataclasses.replace(CascadeConfig.preset(name), **changes)
+
+
+def ablations() -> dict:
+    """The design-choice studies of docs/controller.md (sensor filter, allocation under faults)."""
+    from ground.trajectories import Spiral
+
+    out = {}
+
+    def summary(trace: Trace) -> dict:
+        late = trace.crashed_at_s is None or trace.crashed_at_s > 5.9
+        return {"crashed_at_s": trace.crashed_at_s,
+                "max_ep_after_5p9_m": round(trace.max_error_after(5.9), 4) if late else None}
+
+    for t_f in (0.0, 0.005, 0.01, 0.02, 0.04):
+        trace = fly(Spiral(), preset("intsmc", sensor_filter_time_constant_s=t_f), 10.0, initial_error_m=(-2, -2, -2))
+        out[f"scenario1 (10 s) intsmc, sensor filter T = {t_f} s"] = summary(trace)
+    for allocation in ("clip", "axis_priority"):
+        for controller in ("intsmc", "ntsmc", "vhg-ntsmc"):
+            trace = fly(Spiral(), preset(controller, allocation=allocation), 30.0, initial_error_m=(-2, -2, -2),
+                        gusts=True, faults=SCENARIO3_FAULTS)
+            out[f"scenario3 {controller}, allocation {allocation}"] = summary(trace)
+    return out
+
+
+if __name__ == "__main__":
+    import json
+
+    print(json.dumps(ablations(), indent=1))
