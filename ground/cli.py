@@ -11,7 +11,11 @@ import sys
 import time
 from pathlib import Path
 
-SCENARIOS_DEMO = (("scenario1", None), ("scenario2", None), ("scenario3", None), ("section4_4", None))
+# (scenario, the run of another scenario it is compared with in the figures)
+SCENARIOS_DEMO = (
+    ("scenario1", None), ("scenario2", None), ("scenario3", None), ("scenario3_axis_priority", None),
+    ("section4_4", ("scenario3", "intsmc")), ("section4_4_axis_priority", ("scenario3_axis_priority", "intsmc")),
+)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -341,7 +345,7 @@ def _demo(args) -> int:
 
     base = args.log_dir / f"demo-{_stamp()}"
     all_results = []
-    for name, _ in SCENARIOS_DEMO:
+    for name, partner in SCENARIOS_DEMO:
         scenario = load_scenario(name)
         print(f"{scenario.title}", flush=True)
         dirs = []
@@ -349,7 +353,10 @@ def _demo(args) -> int:
             run_dir = base / name / controller
             dirs.append(run_dir)
             all_results.append(_run(scenario, controller, run_dir, args.duration, {}, args.quiet, True))
-        comparison_set(dirs, base / name, "compare")
+        if partner is not None:
+            dirs.append(base / partner[0] / partner[1])
+        if len(dirs) > 1:
+            comparison_set(dirs, base / name, "compare")
     text = table(all_results, markdown=False)
     (base / "results.md").write_text(table(all_results, markdown=True) + "\n")
     print()
