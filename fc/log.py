@@ -72,6 +72,8 @@ def message_fields(msg: Any) -> dict[str, Any]:
         value = getattr(msg, name)
         if isinstance(value, bytes):
             value = value.decode("ascii", "replace").rstrip("\x00")
+        elif isinstance(value, bytearray):  # raw payloads, e.g. UNKNOWN_<id> from robust parsing
+            value = list(value)
         elif isinstance(value, float) and not math.isfinite(value):
             value = None
         out[name] = value

@@ -58,7 +58,10 @@ class VehicleEvent:
     text: str
 
 
-def commander_config(params: ParameterStore, hover_rotor_speed_rad_s: float, airborne_start: bool = False) -> CommanderConfig:
+def commander_config(params: ParameterStore, hover_rotor_speed_rad_s: float, scripted: bool = False) -> CommanderConfig:
+    """The commander's settings from the parameters. In a scripted session the first offboard
+    setpoint applies exactly, without the entry blend: the script is authoritative (the paper
+    starts its runs with a deliberate initial error of [−2, −2, −2] m)."""
     g = params.get
     return CommanderConfig(
         takeoff_alt_m=g("MIS_TAKEOFF_ALT"), takeoff_speed_m_s=g("MPC_TKO_SPEED"), land_speed_m_s=g("MPC_LAND_SPEED"),
@@ -70,7 +73,7 @@ def commander_config(params: ParameterStore, hover_rotor_speed_rad_s: float, air
         offboard_loss_mode=FlightMode.POSCTL if int(g("COM_OBL_RC_ACT")) == 0 else (
             FlightMode.LAND if int(g("COM_OBL_RC_ACT")) == 4 else FlightMode.HOLD),
         disarm_after_land_s=g("COM_DISARM_LAND"), disarm_preflight_s=g("COM_DISARM_PRFLT"),
-        hover_rotor_speed_rad_s=hover_rotor_speed_rad_s, airborne_start=airborne_start,
+        hover_rotor_speed_rad_s=hover_rotor_speed_rad_s, offboard_entry_blend=not scripted,
     )
 
 
@@ -129,7 +132,7 @@ class Vehicle:
     def step(self, time_us: int, cascade: Cascade) -> OutputCommand:
         if self._commander_dirty:
             # Limits and timeouts change between steps; the commander keeps its state.
-            self.commander._cfg = commander_config(self.params, self.hover_rotor_speed_rad_s)
+            self.commander.reconfigure(commander_config(self.params, self.hover_rotor_speed_rad_s, self.scripted))
             self._commander_dirty = False
         est = self.estimator.estimate
         self._update_origin_and_home(est)
@@ -320,6 +323,7 @@ class Vehicle:
     def _script_hold(self, msg, p: list[float], now_us: int):
         if p[0] == 0:
             self.session_horizon_us = None
+            self._commander_dirty = True
             return self.ack(msg, mavlink.MAV_RESULT_ACCEPTED, now_us // 1000)
         if p[0] != 1 or not math.isfinite(p[1]) or p[1] < 0:
             self._event("warning", "Script hold: param1 must be 0 or 1 and param2 a time in ms ≥ 0")
@@ -328,5 +332,7 @@ class Vehicle:
         if self.session_horizon_us is not None and horizon_us < self.session_horizon_us:
             self._event("warning", "Script hold: the horizon cannot move back")
             return self.ack(msg, mavlink.MAV_RESULT_DENIED)
+        if self.session_horizon_us is None or self.session_horizon_us < 0 and horizon_us >= 0:
+            self._commander_dirty = True  # scripted: no offboard entry blend
         self.session_horizon_us = horizon_us
         return self.ack(msg, mavlink.MAV_RESULT_ACCEPTED, now_us // 1000)
