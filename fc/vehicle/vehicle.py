@@ -193,7 +193,12 @@ class Vehicle:
         return out
 
     def heartbeat_messages(self) -> list:
-        return [heartbeat(self.status)]
+        # Sent on the wall clock, also while a scripted session holds FC time: show the
+        # commander's state now, not the last step's, so that a mode change or an arming made
+        # while the clock stands still is confirmed (QGC and MAVSDK check the heartbeat).
+        s, c = self.status, self.commander
+        s.armed, s.mode, s.failsafe, s.crashed = c.armed, c.mode, c.failsafe_active, self.crashed
+        return [heartbeat(s)]
 
     # ------------------------------------------------------------------ incoming
     def ack(self, msg, result: int, result_param2: int = 0):

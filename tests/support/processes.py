@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -65,6 +66,108 @@ class PlantProcess:
 
     def __exit__(self, *exc) -> None:
         self.terminate()
+
+
+class FcProcess:
+    """`python -m fc` on free loopback ports, talking to `plant_port`; its GCS link sends to
+    `gcs_port` (a GcsPeer's port), its API link to `api_port` (MAVSDK's udpin port)."""
+
+    def __init__(self, tmp: Path, plant_port: int, gcs_port: int, api_port: int, *args: str,
+                 log: bool = True, quiet: bool = True) -> None:
+        self.tmp = tmp
+        self.ports_file = tmp / f"fc-ports-{time.monotonic_ns()}.json"
+        self.log_dir = tmp / "run"
+        cmd = [sys.executable, "-m", "fc", "--plant", f"127.0.0.1:{plant_port}",
+               "--gcs-port", str(gcs_port), "--gcs-local-port", "0",
+               "--api-port", str(api_port), "--api-local-port", "0",
+               "--ports-file", str(self.ports_file)]
+        cmd += ["--log-dir", str(self.log_dir)] if log else ["--no-log"]
+        cmd += ["--quiet"] if quiet else []
+        cmd += list(args)
+        # stderr goes to a file: a pipe nobody reads would block the FC once it fills.
+        self.stderr_path = tmp / f"fc-stderr-{time.monotonic_ns()}.txt"
+        self._stderr = open(self.stderr_path, "wb")  # noqa: SIM115 - closed in terminate()
+        self.proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=self._stderr, env=_env())
+        self.ports = json.loads(wait_for_file(self.ports_file, 30.0, self.proc))
+
+    @property
+    def log_path(self) -> Path:
+        return self.log_dir / "fc.mcap"
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def terminate(self, sig: int = signal.SIGTERM, timeout_s: float = 10.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        try:
+            code = self.proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            code = self.proc.wait(timeout=timeout_s)
+        self._stderr.close()
+        return code
+
+    def stderr(self) -> str:
+        self._stderr.flush()
+        return self.stderr_path.read_text(errors="replace")
+
+
+class Stack:
+    """Plant (lockstep) + FC + a pymavlink GCS peer, all on free loopback ports, logs under
+    `tmp`. `plant_args` go to the plant (e.g. IN_AIR_2M), `fc_args` to the FC (with
+    "--script-hold" the clock stands still, costing no CPU, until `gcs.advance(s)`). `api_port`: the
+    port the FC's API link sends to (default: a sink socket held open here, so no other test's
+    client can be reached by accident). `gcs_port`: where the GCS link sends instead of the peer
+    (a real ground station's port); the peer then listens on the API link."""
+
+    def __init__(self, tmp: Path, plant_args: tuple[str, ...] = (), fc_args: tuple[str, ...] = (),
+                 api_port: int | None = None, gcs_port: int | None = None) -> None:
+        from sitl_common.mavlink_io import UdpEndpoint
+        from tests.support.fc_peer import GcsPeer
+
+        if api_port is not None and gcs_port is not None:
+            raise ValueError("give api_port or gcs_port, not both")
+        tmp.mkdir(parents=True, exist_ok=True)
+        (tmp / "plant").mkdir(exist_ok=True)
+        (tmp / "fc").mkdir(exist_ok=True)
+        self._sink = None
+        self.plant = PlantProcess(tmp / "plant", *plant_args)
+        self.gcs = GcsPeer()
+        if gcs_port is not None:  # a real ground station (MAVProxy) on the GCS link: the peer takes the API link
+            api_port = self.gcs.port
+        else:
+            gcs_port = self.gcs.port
+            if api_port is None:
+                self._sink = UdpEndpoint()
+                api_port = self._sink.address[1]
+        self.api_port, self.gcs_port = api_port, gcs_port
+        try:
+            self.fc = FcProcess(tmp / "fc", self.plant.port, gcs_port, api_port, *fc_args)
+            self.gcs.wait_connected(30.0)
+            if "--script-hold" in fc_args:
+                self.gcs.horizon_ms = -1  # held before step 0: nothing runs until gcs.advance()
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        fc = getattr(self, "fc", None)
+        if fc is not None:
+            fc.terminate()
+        self.gcs.close()
+        self.plant.terminate()
+        if self._sink is not None:
+            self._sink.close()
+
+    def __enter__(self) -> "Stack":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+IN_AIR_2M = ("--set", "start.in_air=true", "--set", "start.position_ned_m=[0.0,0.0,-2.0]")
 
 
 def _env() -> dict[str, str]:

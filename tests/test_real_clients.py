@@ -1,0 +1,206 @@
+"""Real MAVLink clients against the plant + FC processes: MAVSDK-Python (the C++ core in-process)
+and MAVProxy (a separate headless process). These are the proof that tools written for PX4
+accept this vehicle unchanged (shared/reference/mavlink-interop.md).
+
+Both packages are installed by the project's setup (see the Makefile); a missing one fails the
+test loudly rather than skipping it. MAVSDK's own timeouts are wall-clock (0.5 s per command,
+3 retries), so the stack must stay responsive: the FC answers commands from its socket loop
+whatever the clock.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from fc.vehicle.params import PARAMETERS
+from tests.support.processes import Stack
+
+SQUARE_SIDE_M = 2.0
+CORNER_TOLERANCE_M = 0.2
+TAKEOFF_ALT_M = 2.5  # MIS_TAKEOFF_ALT, which MAVSDK's takeoff leaves to the vehicle (it sends NaN)
+
+
+def free_udp_port() -> int:
+    """A loopback UDP port free now, for a client that binds it itself (udpin://)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# ------------------------------------------------------------------------------ MAVSDK
+
+
+async def _until(stream, predicate, timeout_s: float, what: str):
+    """The first item of an async generator that satisfies `predicate`, within a wall timeout."""
+    async def scan():
+        async for item in stream:
+            if predicate(item):
+                return item
+        raise AssertionError(f"{what}: stream ended")
+
+    try:
+        return await asyncio.wait_for(scan(), timeout_s)
+    except asyncio.TimeoutError:
+        raise AssertionError(f"{what}: not within {timeout_s} s") from None
+    finally:
+        await stream.aclose()
+
+
+async def _mavsdk_flight(api_port: int, log: list[str]) -> dict:
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw
+    from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+
+    out: dict = {}
+    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with Mavsdk(config) as drone_sdk:
+        await drone_sdk.add_any_connection(f"udpin://127.0.0.1:{api_port}")
+        system = await drone_sdk.first_autopilot(timeout_s=20.0)
+        assert system is not None, "MAVSDK found no autopilot"
+        telemetry, action, offboard = TelemetryAsync(system), ActionAsync(system), OffboardAsync(system)
+
+        # health_all_ok: gyro/accel/mag calibrated, local + global position, home position.
+        await _until(telemetry.subscribe_health_all_ok(), bool, 30.0, "health_all_ok")
+        out["health"] = await telemetry.health()
+        log.append("healthy")
+        out["takeoff_altitude"] = await asyncio.wait_for(action.get_takeoff_altitude(), 10.0)
+        await asyncio.wait_for(action.arm(), 10.0)
+        await asyncio.wait_for(action.takeoff(), 10.0)
+        log.append("takeoff")
+        await _until(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 30.0, "Hold after takeoff")
+        await _until(telemetry.subscribe_position_velocity_ned(),
+                     lambda p: abs(p.position.down_m + TAKEOFF_ALT_M) < CORNER_TOLERANCE_M, 30.0, "takeoff altitude")
+        out["in_air"] = await telemetry.in_air()
+        here = (await telemetry.position_velocity_ned()).position
+        north, east, down = here.north_m, here.east_m, -TAKEOFF_ALT_M
+
+        # MAVSDK needs a setpoint before offboard.start() (it streams it at 20 Hz).
+        await offboard.set_position_ned(PositionNedYaw(north, east, down, 0.0))
+        await asyncio.wait_for(offboard.start(), 10.0)
+        log.append("offboard")
+        out["offboard_mode"] = await _until(telemetry.subscribe_flight_mode(),
+                                            lambda m: m == FlightMode.OFFBOARD, 10.0, "Offboard mode")
+        corners = [(north + SQUARE_SIDE_M, east), (north + SQUARE_SIDE_M, east + SQUARE_SIDE_M),
+                   (north, east + SQUARE_SIDE_M), (north, east)]
+        out["corners"] = []
+        for n, e in corners:
+            await offboard.set_position_ned(PositionNedYaw(n, e, down, 0.0))
+            reached = await _until(
+                telemetry.subscribe_position_velocity_ned(),
+                lambda p, n=n, e=e: math.dist((p.position.north_m, p.position.east_m, p.position.down_m),
+                                              (n, e, down)) < CORNER_TOLERANCE_M,
+                30.0, f"corner ({n:.1f}, {e:.1f})")
+            out["corners"].append(((n, e, down), reached.position))
+            log.append(f"corner {n:.1f} {e:.1f}")
+        await asyncio.wait_for(offboard.stop(), 10.0)
+        out["after_offboard"] = await _until(telemetry.subscribe_flight_mode(),
+                                             lambda m: m != FlightMode.OFFBOARD, 10.0, "offboard stop")
+        await asyncio.wait_for(action.land(), 10.0)
+        log.append("land")
+        await _until(telemetry.subscribe_armed(), lambda armed: not armed, 60.0, "auto-disarm after landing")
+        out["final"] = (await telemetry.position_velocity_ned()).position
+        log.append("disarmed")
+    return out
+
+
+def test_mavsdk_arm_takeoff_offboard_square_land(tmp_path):
+    import mavsdk  # an ImportError fails the test: it is installed by the project's setup
+
+    assert mavsdk.__version__.startswith("4."), mavsdk.__version__
+    api_port = free_udp_port()
+    log: list[str] = []
+    with Stack(tmp_path, api_port=api_port) as stack:
+        try:
+            out = asyncio.run(asyncio.wait_for(_mavsdk_flight(api_port, log), 150.0))
+        except BaseException:
+            print("MAVSDK steps done:", log, "\nFC said:", stack.gcs.texts(), file=sys.stderr)
+            raise
+        texts = stack.gcs.texts()
+    health = out["health"]
+    assert health.is_local_position_ok and health.is_global_position_ok and health.is_home_position_ok
+    assert health.is_armable
+    assert out["takeoff_altitude"] == pytest.approx(TAKEOFF_ALT_M)
+    assert out["in_air"]
+    for (n, e, d), p in out["corners"]:
+        assert math.dist((p.north_m, p.east_m, p.down_m), (n, e, d)) < CORNER_TOLERANCE_M
+    assert abs(out["final"].down_m) < 0.05  # on the ground at home level
+    assert "Disarmed by landing" in texts
+
+
+# ------------------------------------------------------------------------------ MAVProxy
+
+
+def _mavproxy_exe() -> str:
+    exe = Path(sys.executable).with_name("mavproxy.py")
+    assert exe.exists(), f"MAVProxy is not installed in {exe.parent} (make setup installs it)"
+    return str(exe)
+
+
+def test_mavproxy_downloads_every_parameter(tmp_path):
+    exe = _mavproxy_exe()
+    port = free_udp_port()
+    tlog = tmp_path / "run.tlog"
+    with Stack(tmp_path / "stack", gcs_port=port) as stack:
+        expected = len(PARAMETERS)  # the FC's whole table
+        out_path = tmp_path / "mavproxy.out"
+        with open(out_path, "wb") as out:
+            proc = subprocess.Popen(
+                [sys.executable, exe, f"--master=udpin:127.0.0.1:{port}", "--daemon", f"--logfile={tlog}",
+                 f"--state-basedir={tmp_path}", "--source-system=255"],
+                cwd=tmp_path, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
+                env={**os.environ, "MAVLINK20": "1"})
+            try:
+                deadline = time.monotonic() + 60.0
+                while f"Received {expected} parameters" not in out_path.read_text(errors="replace"):
+                    assert proc.poll() is None, out_path.read_text(errors="replace")
+                    assert time.monotonic() < deadline, out_path.read_text(errors="replace")
+                    time.sleep(0.1)
+            finally:
+                proc.send_signal(signal.SIGTERM)
+                try:
+                    proc.wait(timeout=15.0)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait(timeout=5.0)
+                    raise AssertionError("MAVProxy did not stop within 15 s of SIGTERM") from None
+        assert stack.fc.alive()
+
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(tlog))
+    indices: set[int] = set()
+    counts: set[int] = set()
+    ftp_requests = ftp_naks = 0
+    first_param_value = ftp_answered_before_params = None
+    while (m := log.recv_match()) is not None:
+        kind = m.get_type()
+        from_fc = (m.get_srcSystem(), m.get_srcComponent()) == (1, 1)
+        if kind == "PARAM_VALUE" and from_fc:
+            indices.add(m.param_index)
+            counts.add(m.param_count)
+            if first_param_value is None:
+                first_param_value = True
+                ftp_answered_before_params = ftp_naks > 0
+        elif kind == "FILE_TRANSFER_PROTOCOL":
+            if from_fc:
+                assert m.payload[3] == 129  # NAK (the FC has no MAVLink FTP)
+                ftp_naks += 1
+            else:
+                ftp_requests += 1
+    assert counts == {expected}
+    assert indices == set(range(expected))  # every index, from the FC's component
+    # MAVProxy tries MAVLink FTP first (its param_ftp setting is on by default); the FC's NAK
+    # sends it to the parameter protocol at once.
+    assert ftp_requests >= 1 and ftp_naks >= 1 and ftp_answered_before_params
+    assert (tmp_path / "mav.parm").exists() or any(tmp_path.rglob("mav.parm"))
