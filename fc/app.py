@@ -29,7 +29,7 @@ from fc.vehicle.params import ParameterStore, ParamProtocol
 from fc.vehicle.vehicle import Vehicle, commander_config
 from sitl_common.airframe import BEBOP2, Airframe
 from sitl_common.config_io import to_dict
-from sitl_common.mavlink_io import LOOPBACK, mavlink
+from sitl_common.mavlink_io import LOOPBACK, mavlink, parse_datagram
 from sitl_common.sim_protocol import FC_CMD_SCRIPT_HOLD, FC_COMPONENT_ID, PLANT_COMMANDS, PLANT_COMPONENT_ID, SYSTEM_ID
 
 WALL_HEARTBEAT_S = 1.0  # heartbeats keep flowing in wall time while the clock is held
@@ -209,7 +209,7 @@ class FlightController:
         while (datagram := port.link.endpoint.receive()) is not None:
             port.link.peers.add(datagram.sender)
             try:
-                messages = port.codec.parse_buffer(datagram.data) or []
+                messages = parse_datagram(port.codec, datagram.data)
             except Exception as exc:  # robust parsing makes this rare; never die of input
                 self.notify("warning", f"unparseable datagram on {link_name}: {exc}")
                 continue

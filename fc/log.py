@@ -9,22 +9,30 @@
 | /fc/status       | mode, arming, landed state, flying (on change)                             |
 | /fc/commands     | every command received, where from, and its result                         |
 | /fc/params       | every parameter set (accepted or refused, with the reason)                 |
-| /fc/setpoints    | every offboard setpoint when it is applied                                 |
 | /fc/log          | foxglove.Log: everything the FC says as STATUSTEXT, and more               |
 | /fc/mavlink/in   | every message received on the GCS and API links, at its arrival            |
 
 Everything except /fc/mavlink/in is a function of simulated time and inputs (deterministic in
-lockstep); arrival times on the GCS links depend on the wall clock.
+lockstep); arrival times on the GCS links depend on the wall clock. Offboard setpoints are not
+logged on arrival (a scripted run streams 500 per second): the ground logs what it sent
+(ground.mcap /ground/setpoints) and /fc/control holds the reference the FC derived from them.
+
+/fc/control is written at 500 Hz with ~150 numbers per record, so it is not built as a dict and
+JSON-encoded: `control_values` gathers the numbers flat (one `.tolist()` per vector) and a
+`JsonTemplate` per (mode, output) formats them, which gives the same JSON text as encoding
+`control_record`'s dict (non-finite numbers still go through the general encoder, as null).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 from typing import Any
 
+from fc.quadrotor.cascade import DIAGNOSTIC_LAYOUT
 from sitl_common import foxglove_schemas as fox
-from sitl_common.mcap_log import McapLog
+from sitl_common.mcap_log import Const, JsonTemplate, McapLog
 
 _LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
 _OBJECT = {"type": "object"}
@@ -38,13 +46,12 @@ class FcLog:
         self.status = m.channel("/fc/status", "fc.Status", _OBJECT)
         self.commands = m.channel("/fc/commands", "fc.Command", _OBJECT)
         self.params = m.channel("/fc/params", "fc.Param", _OBJECT)
-        self.setpoints = m.channel("/fc/setpoints", "fc.Setpoint", _OBJECT)
         self.log = m.channel("/fc/log", fox.LOG_SCHEMA_NAME, fox.LOG_SCHEMA)
         self.mavlink_in = m.channel("/fc/mavlink/in", "fc.MavlinkIn", _OBJECT)
         self._last_status: tuple | None = None
 
     def step(self, time_us: int, est, vehicle, cascade, output) -> None:
-        self.mcap.write(self.control, time_us * 1000, control_record(est, vehicle, cascade, output))
+        self.mcap.write_template(self.control, time_us * 1000, *control_values(est, vehicle, cascade, output))
         status = (vehicle.commander.mode.name, vehicle.commander.armed, int(vehicle.commander.landed_state), output.mode)
         if status != self._last_status:
             self._last_status = status
@@ -80,29 +87,49 @@ def message_fields(msg: Any) -> dict[str, Any]:
     return out
 
 
-def _vec(a) -> list[float]:
-    return [float(x) for x in a]
+_ESTIMATE_LAYOUT = (
+    ("position_ned_m", 3), ("velocity_ned_m_s", 3), ("euler_rad", 3), ("rate_body_rad_s", 3),
+    ("specific_force_m_s2", 3), ("accel_ned_m_s2", 3), ("rotor_speed_rad_s", 4),
+)
+_REFERENCE_LAYOUT = (
+    ("position_ned_m", 3), ("velocity_ned_m_s", 3), ("accel_ned_m_s2", 3), ("yaw_rad", "number"),
+    ("yaw_rate_rad_s", "number"), ("yaw_accel_rad_s2", "number"),
+)
 
 
-def control_record(est, vehicle, cascade, output) -> dict[str, Any]:
+@functools.lru_cache(maxsize=None)
+def _control_template(mode: str, output: str, n_controls: int) -> JsonTemplate:
+    """The /fc/control layout for one flight mode and output mode (the strings are constants of
+    the template); with the cascade's diagnostics when it ran (output "control")."""
+    layout = [
+        ("t_s", "number"), ("mode", Const(mode)), ("armed", "bool"), ("output", Const(output)),
+        ("landed_state", "number"), ("estimate", _ESTIMATE_LAYOUT), ("reference", _REFERENCE_LAYOUT),
+        ("controls", n_controls),
+    ]
+    if output == "control":
+        layout += DIAGNOSTIC_LAYOUT
+    return JsonTemplate(layout)
+
+
+def control_values(est, vehicle, cascade, output) -> tuple[JsonTemplate, tuple]:  # noqa: ANN001
+    """The /fc/control record of one step as (template, flat values)."""
     c = vehicle.commander
     ref = c.reference
-    record: dict[str, Any] = {
-        "t_s": est.time_us / 1e6,
-        "mode": c.mode.name, "armed": c.armed, "output": output.mode, "landed_state": int(c.landed_state),
-        "estimate": {
-            "position_ned_m": _vec(est.position_ned_m), "velocity_ned_m_s": _vec(est.velocity_ned_m_s),
-            "euler_rad": _vec(est.euler_rad), "rate_body_rad_s": _vec(est.rate_body_rad_s),
-            "specific_force_m_s2": _vec(est.specific_force_body_m_s2), "accel_ned_m_s2": _vec(est.accel_ned_m_s2),
-            "rotor_speed_rad_s": _vec(est.rotor_speed_rad_s),
-        },
-        "reference": {
-            "position_ned_m": _vec(ref.position_ned_m), "velocity_ned_m_s": _vec(ref.velocity_ned_m_s),
-            "accel_ned_m_s2": _vec(ref.accel_ned_m_s2), "yaw_rad": ref.yaw_rad,
-            "yaw_rate_rad_s": ref.yaw_rate_rad_s, "yaw_accel_rad_s2": ref.yaw_accel_rad_s2,
-        },
-        "controls": output.controls,
-    }
+    values = (
+        est.time_us / 1e6, c.armed, int(c.landed_state),
+        *est.position_ned_m.tolist(), *est.velocity_ned_m_s.tolist(), *est.euler_rad.tolist(),
+        *est.rate_body_rad_s.tolist(), *est.specific_force_body_m_s2.tolist(), *est.accel_ned_m_s2.tolist(),
+        *est.rotor_speed_rad_s.tolist(),
+        *ref.position_ned_m.tolist(), *ref.velocity_ned_m_s.tolist(), *ref.accel_ned_m_s2.tolist(),
+        ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_accel_rad_s2,
+        *output.controls,
+    )
     if output.mode == "control":
-        record.update(cascade.diagnostics())
-    return record
+        values += cascade.diagnostic_values()
+    return _control_template(c.mode.name, output.mode, len(output.controls)), values
+
+
+def control_record(est, vehicle, cascade, output) -> dict[str, Any]:  # noqa: ANN001
+    """The /fc/control record of one step as a dict (what `FcLog.step` writes)."""
+    template, values = control_values(est, vehicle, cascade, output)
+    return template.to_dict(values)

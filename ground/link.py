@@ -9,7 +9,7 @@ import time
 from collections import deque
 from typing import Callable
 
-from sitl_common.mavlink_io import LOOPBACK, UdpEndpoint, make_codec, mavlink
+from sitl_common.mavlink_io import LOOPBACK, UdpEndpoint, make_codec, mavlink, parse_datagram
 from sitl_common.sim_protocol import FC_COMPONENT_ID, SYSTEM_ID
 
 GROUND_SYSTEM_ID = 255  # what QGroundControl uses
@@ -44,7 +44,7 @@ class GroundLink:
             return 0
         n = 0
         while (d := self.endpoint.receive()) is not None:
-            for msg in self.codec.parse_buffer(d.data) or []:
+            for msg in parse_datagram(self.codec, d.data):
                 if msg.get_type() == "BAD_DATA":
                     continue
                 if msg.get_srcSystem() == SYSTEM_ID and self.fc_address is None:

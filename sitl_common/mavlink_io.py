@@ -27,6 +27,17 @@ def make_codec(system_id: int, component_id: int) -> mavlink.MAVLink:
     return codec
 
 
+def parse_datagram(codec: mavlink.MAVLink, data: bytes) -> list[mavlink.MAVLink_message]:
+    """The messages of one UDP datagram. A datagram carries whole frames, so the parser starts
+    fresh for each: a truncated frame at the end of one datagram must not swallow the first
+    messages of the next (pymavlink's parser otherwise treats UDP like a byte stream)."""
+    codec.buf = bytearray()
+    codec.buf_index = 0
+    codec.expected_length = mavlink.HEADER_LEN_V1 + 2
+    codec.have_prefix_error = False
+    return codec.parse_buffer(data) or []
+
+
 def parse_hostport(text: str, default_host: str = LOOPBACK) -> tuple[str, int]:
     """'HOST:PORT' or 'PORT' → (host, port), with a clear error for anything else."""
     host, sep, port_text = text.rpartition(":")

@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from fc.estimation.estimator import Estimator
-from sitl_common.mavlink_io import UdpEndpoint, make_codec, mavlink
+from sitl_common.mavlink_io import UdpEndpoint, make_codec, mavlink, parse_datagram
 from sitl_common.sim_protocol import ARMED_MODE_FLAG, HIL_MODE_FLAG, LOCKSTEP_FLAG, rad_s_from_rpm
 
 _ZEROS16 = [0.0] * 16
@@ -43,7 +43,7 @@ class PlantLink:
     def handle(self, data: bytes) -> PlantTraffic:
         traffic = PlantTraffic()
         try:
-            messages = self.codec.parse_buffer(data) or []
+            messages = parse_datagram(self.codec, data)
         except Exception:
             self.bad_datagrams += 1
             return traffic
