@@ -58,8 +58,14 @@ class PlantProcess:
     def sensor_datagram(self) -> bytes:
         data = self.bridge.sensor_datagram()
         if self.log is not None:
-            self.log.sensors(self.bridge.sent_messages)
+            self.log.sensors(self.bridge.sent)
         return data
+
+    def after_send(self) -> None:
+        """Work that may wait until the sensors are on their way: the log's queued encoding
+        (it then overlaps the flight controller's turn)."""
+        if self.log is not None:
+            self.log.flush_pending()
 
     def drain(self) -> list[ActuatorCommand]:
         """Handle every pending datagram; return the actuator commands among them."""

@@ -52,6 +52,7 @@ class ClockConfig:
     peer_timeout_s: float = 0.0  # lockstep: give up after this long without an answer (0 = never)
     command_hold_s: float = 0.2  # realtime: last actuator command held this long, then rotors stop
     ground_truth_rate_hz: float = 50.0  # HIL_STATE_QUATERNION
+    spin_s: float = 0.0  # lockstep: busy-poll for the answer this long before sleeping (0 = never)
 
     def __post_init__(self) -> None:
         period_us = self.control_period_s * 1e6
@@ -66,6 +67,8 @@ class ClockConfig:
                 raise ValueError(f"{name} must be positive")
         if not (math.isfinite(self.peer_timeout_s) and self.peer_timeout_s >= 0):
             raise ValueError("peer_timeout_s must be ≥ 0")
+        if not (math.isfinite(self.spin_s) and 0 <= self.spin_s < self.resend_after_s):
+            raise ValueError("spin_s must be ≥ 0 and shorter than resend_after_s")
         if not (0 < self.ground_truth_rate_hz <= 1.0 / self.control_period_s):
             raise ValueError("ground_truth_rate_hz must be positive and at most the control rate")
 

@@ -14,6 +14,7 @@ import math
 from typing import Callable
 
 from plant_sitl.simulator import ConstantWindEvent, Event, RotorEffectivenessEvent, Simulator
+from sitl_common.fast_codec import pack_message
 from sitl_common.mavlink_io import mavlink
 from sitl_common.sim_protocol import PLANT_COMPONENT_ID, SYSTEM_ID
 
@@ -86,9 +87,9 @@ class SimParameters:
     def _value_message(self, index: int, codec) -> bytes:
         name = PARAM_NAMES[index]
         value = self.value(name)
-        return mavlink.MAVLink_param_value_message(
+        return pack_message(mavlink.MAVLink_param_value_message(
             name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32, len(PARAM_NAMES), index
-        ).pack(codec)
+        ), codec)
 
 
 def _name(param_id: bytes | str) -> str:

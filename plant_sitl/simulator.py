@@ -21,11 +21,27 @@ from typing import Callable
 import numpy as np
 
 from plant_sitl.config import PlantConfig
+from plant_sitl.physics.dynamics import BD_SPECIFIC_FORCE
+from plant_sitl.physics.jit import jit
 from plant_sitl.physics.model import QuadrotorModel
 from plant_sitl.physics.wind import GustConfig, WindConfig, WindModel
 from plant_sitl.sensors import SensorReadings, SensorSuite
 from plant_sitl.sensors.models import TRUTH_SIZE, TRUTH_SPECIFIC_FORCE, TRUTH_TIME
 from sitl_common.sim_protocol import control_to_rotor_speed
+
+TRUTH_SPECIFIC_FORCE_START = TRUTH_SPECIFIC_FORCE.start
+BD_SPECIFIC_FORCE_START = BD_SPECIFIC_FORCE.start
+
+
+@jit
+def _fill_truth(truth: np.ndarray, state: np.ndarray, breakdown: np.ndarray, time_s: float) -> None:
+    """The sensors' truth vector (TRUTH_* layout): state 0:17, specific force, time (one
+    compiled call instead of three numpy slice copies)."""
+    for i in range(17):
+        truth[i] = state[i]
+    for i in range(3):
+        truth[TRUTH_SPECIFIC_FORCE_START + i] = breakdown[BD_SPECIFIC_FORCE_START + i]
+    truth[TRUTH_TIME] = time_s
 
 
 @dataclass(frozen=True)
@@ -177,11 +193,9 @@ class Simulator:
         self._crash_reported = False
 
     def _sample(self) -> SensorReadings:
-        truth = self._truth
-        truth[0:17] = self.model.state
-        truth[TRUTH_SPECIFIC_FORCE] = self.model.specific_force_body_m_s2
-        truth[TRUTH_TIME] = self.time_s
-        return self.sensors.sample(truth)
+        model = self.model
+        _fill_truth(self._truth, model.state, model.breakdown, self.step_index * self.period_s)
+        return self.sensors.sample(self._truth)
 
     def new_crash(self) -> str | None:
         """The crash reason the first time a crash is seen, else None."""

@@ -32,17 +32,29 @@ NaN policy
     JSON has no NaN or Infinity. Non-finite floats (``nan``, ``inf``, ``-inf``, also inside numpy
     arrays and nested containers) are written as ``null``; readers get ``None`` back.
 
+Speed
+    A process logging at 500 Hz writes ~10 messages per step, so both halves of `write` matter:
+    ``JsonTemplate`` + ``write_template`` produce the same JSON text as ``write`` with one
+    %-format instead of building and encoding a dict, and ``_append`` adds the Message record to
+    the open chunk directly (the bookkeeping of ``mcap.writer.Writer.add_message``, ~10× cheaper:
+    no Message object, no per-field stream calls). The direct path is used only when the
+    installed mcap has the Writer internals it expects (checked at start-up, else it falls back
+    to ``add_message``); tests/test_mcap_direct.py checks both paths write byte-identical files.
+
 A ``McapLog`` is used from one thread only (the process's main loop).
 """
 
 from __future__ import annotations
 
 import importlib.util
+import io
+import itertools
 import json
 import math
 import operator
 import signal
-from collections.abc import Iterable, Iterator, Mapping
+import struct
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType, TracebackType
@@ -50,10 +62,14 @@ from typing import Any, BinaryIO
 
 from mcap.exceptions import EndOfFile
 from mcap.reader import NonSeekingReader
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 __all__ = [
     "MCAP_MAGIC",
+    "Const",
+    "JsonTemplate",
     "McapLog",
     "close_on_signals",
     "is_finished",
@@ -79,6 +95,13 @@ _WRITER_CHUNK_SIZE_NEVER = 1 << 62
 
 _JSON_SCHEMA_ENCODING = "jsonschema"
 _JSON_MESSAGE_ENCODING = "json"
+
+# Message record header as mcap.records.Message.write lays it out: opcode 0x05, record length,
+# channel id, sequence (always 0 here), log time, publish time (= log time).
+_MESSAGE_HEADER = struct.Struct("<BQHIQQ")
+_MESSAGE_OPCODE = 0x05
+_MESSAGE_FIXED_BYTES = 2 + 4 + 8 + 8
+_INDEX_HEADER = struct.Struct("<HI")  # MessageIndex: channel id, byte length of the entries
 
 
 def _available_compression() -> CompressionType:
@@ -115,6 +138,173 @@ def _replace_non_finite(value: Any) -> Any:
 def _encode_schema(schema: Mapping[str, Any]) -> bytes:
     # Fixed separators and insertion order: the schema bytes are part of the deterministic file.
     return json.dumps(schema, separators=(",", ":"), allow_nan=False).encode()
+
+
+class _PackedMessageIndex(MessageIndex):
+    """MessageIndex whose record is written with one struct call instead of two `write8` calls
+    per message (the same bytes as `MessageIndex.write`; at 500 Hz × 10 topics the per-entry
+    calls cost several µs per step when a chunk closes)."""
+
+    def write(self, stream: Any) -> None:
+        records = self.records
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write(_INDEX_HEADER.pack(self.channel_id, len(records) * 16))
+        if records:
+            stream.write(struct.pack(f"<{2 * len(records)}Q", *itertools.chain.from_iterable(records)))
+        stream.finish_record()
+
+
+def _writer_internals(writer: Writer) -> tuple[Any, Any] | None:
+    """(statistics, chunk builder) of an mcap Writer when they look as `McapLog._append`'s
+    direct path expects (mcap 1.x with chunking); None makes it use `Writer.add_message`."""
+    stats = getattr(writer, "_Writer__statistics", None)
+    chunk = getattr(writer, "_Writer__chunk_builder", None)
+    if stats is None or chunk is None:
+        return None
+    if not all(hasattr(stats, name) for name in (
+        "message_count", "message_start_time", "message_end_time", "channel_message_counts",
+    )):
+        return None
+    if not all(hasattr(chunk, name) for name in (
+        "num_messages", "message_start_time", "message_end_time", "message_indices", "record_writer",
+    )):
+        return None
+    if not isinstance(getattr(chunk.record_writer, "_buffer", None), io.BytesIO):
+        return None
+    if not hasattr(stats.channel_message_counts, "default_factory"):
+        return None
+    return stats, chunk
+
+
+# ------------------------------------------------------------------------------ JSON templates
+
+
+@dataclass(frozen=True)
+class Const:
+    """A fixed field value in a `JsonTemplate` layout (written into the template once)."""
+
+    value: Any
+
+
+class JsonTemplate:
+    """Compact JSON text of a fixed record layout, made with one %-format.
+
+    ``format(values)`` returns exactly the text ``McapLog.write`` writes for
+    ``to_dict(values)`` (compact separators, ``float.__repr__`` numbers, ``true``/``false``),
+    without building the dict, or None when it cannot (a non-finite float, which JSON writes as
+    null, or a number that is not a Python int/float); ``McapLog.write_template`` then falls back
+    to ``write``.
+
+    ``layout``: sequence of ``(key, spec)``; spec is
+        ``"number"``  one int or float (not bool)
+        n (int)       an array of n numbers
+        ``"bool"``    one bool
+        ``Const(v)``  a fixed value (any JSON-able value; NaN becomes null)
+        a layout      a nested object
+    ``values`` is a flat tuple: one entry per number, array element and bool, in layout order.
+    ``order`` (optional) picks those entries from a longer tuple by index, e.g. a MAVLink
+    message's wire-order values into its field order.
+
+    Numbers must be Python ints or floats and bools Python bools (numpy scalars are detected and
+    sent to the general path; a bool in a number slot is not detected and would be written as
+    ``True``). The non-finite test is one C-level ``sum`` of the values: any NaN or infinity
+    makes it non-finite (finite values that overflow the sum only cost the general path).
+    """
+
+    __slots__ = ("_format", "_pick", "_bools", "_layout", "_slots")
+
+    def __init__(self, layout: Iterable[tuple[str, Any]], order: Iterable[int] | None = None) -> None:
+        self._layout = tuple(layout)
+        self._bools: list[int] = []
+        counter = [0]
+        self._format = self._object(self._layout, counter)
+        self._slots = counter[0]
+        indices = None if order is None else tuple(int(i) for i in order)
+        if indices is not None and len(indices) != self._slots:
+            raise ValueError(f"order has {len(indices)} indices for {self._slots} value slots")
+        self._pick: Any = None
+        if indices is not None:
+            if len(indices) > 1:
+                self._pick = operator.itemgetter(*indices)  # returns a tuple
+            else:
+                self._pick = lambda values, _i=indices: tuple(values[i] for i in _i)
+
+    @property
+    def slots(self) -> int:
+        """How many values `format` takes."""
+        return self._slots
+
+    def _object(self, layout: tuple, counter: list[int]) -> str:
+        parts = []
+        for key, spec in layout:
+            name = json.dumps(str(key)).replace("%", "%%")
+            if isinstance(spec, Const):
+                value = _encode_schema_free(_replace_non_finite(spec.value)).replace("%", "%%")
+            elif spec == "number":
+                value = "%r"
+                counter[0] += 1
+            elif spec == "bool":
+                value = "%s"
+                self._bools.append(counter[0])
+                counter[0] += 1
+            elif isinstance(spec, bool):
+                raise ValueError(f"bad template spec {spec!r} for {key!r}")
+            elif isinstance(spec, int):
+                if spec < 0:
+                    raise ValueError(f"negative array length for {key!r}")
+                value = "[" + ",".join(["%r"] * spec) + "]"
+                counter[0] += spec
+            elif isinstance(spec, (tuple, list)):
+                value = self._object(tuple(spec), counter)
+            else:
+                raise ValueError(f"bad template spec {spec!r} for {key!r}")
+            parts.append(f"{name}:{value}")
+        return "{" + ",".join(parts) + "}"
+
+    def format(self, values: tuple) -> str | None:
+        vals = self._pick(values) if self._pick is not None else values
+        try:
+            total = sum(vals)
+        except (TypeError, OverflowError):
+            return None
+        kind = type(total)
+        if kind is float:
+            if not math.isfinite(total):
+                return None
+        elif kind is not int:  # a numpy scalar somewhere
+            return None
+        if self._bools:
+            vals = list(vals)
+            for i in self._bools:
+                vals[i] = "true" if vals[i] else "false"
+            vals = tuple(vals)
+        return self._format % vals
+
+    def to_dict(self, values: tuple) -> dict[str, Any]:
+        """The record as a dict (what `format` encodes)."""
+        vals = self._pick(values) if self._pick is not None else tuple(values)
+        it = iter(vals)
+        return self._build(self._layout, it)
+
+    def _build(self, layout: tuple, it: Iterator[Any]) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for key, spec in layout:
+            if isinstance(spec, Const):
+                out[key] = spec.value
+            elif spec == "number":
+                out[key] = next(it)
+            elif spec == "bool":
+                out[key] = bool(next(it))
+            elif isinstance(spec, int):
+                out[key] = [next(it) for _ in range(spec)]
+            else:
+                out[key] = self._build(tuple(spec), it)
+        return out
+
+
+def _encode_schema_free(value: Any) -> str:
+    """Compact JSON of a fixed value, as McapLog's encoder writes it."""
+    return json.dumps(value, separators=(",", ":"), allow_nan=False, default=_json_fallback)
 
 
 @dataclass(frozen=True)
@@ -179,6 +369,7 @@ class McapLog:
         except BaseException:
             self._file.close()
             raise
+        self._direct = _writer_internals(self._writer)  # None: use Writer.add_message
 
     # ----------------------------------------------------------------------------- public API
 
@@ -205,18 +396,44 @@ class McapLog:
         ``log_time_ns`` is simulated time [ns], 0 ≤ t < 2**64. Numpy arrays and scalars are
         accepted anywhere in the message.
         """
+        self._append(channel_id, log_time_ns, self._encode(message).encode())
+        if self._deferred_exit_code is not None:
+            self._raise_deferred_exit()
+
+    def _encode(self, message: Mapping[str, Any]) -> str:
         text = self._encoder.encode(message)
         # The C encoder cannot write null for NaN; re-encode a cleaned copy in the rare case a
         # non-finite token appeared. A string merely containing "NaN" only costs a re-encode.
         if "NaN" in text or "Infinity" in text:
             text = self._encoder.encode(_replace_non_finite(message))
-        self._append(channel_id, log_time_ns, text.encode())
-        if self._deferred_exit_code is not None:
-            self._raise_deferred_exit()
+        return text
 
     def write_raw(self, channel_id: int, log_time_ns: int, data: bytes) -> None:
         """Log an already encoded JSON message (the caller guarantees it is valid JSON)."""
         self._append(channel_id, log_time_ns, bytes(data))
+        if self._deferred_exit_code is not None:
+            self._raise_deferred_exit()
+
+    def write_template(self, channel_id: int, log_time_ns: int, template: JsonTemplate, values: tuple) -> None:
+        """Log the record `template` makes of `values`: the same bytes as
+        ``write(channel_id, log_time_ns, template.to_dict(values))``, several times faster."""
+        text = template.format(values)
+        if text is None:  # a non-finite or non-Python number: the general path handles it
+            text = self._encode(template.to_dict(values))
+        self._append(channel_id, log_time_ns, text.encode())
+        if self._deferred_exit_code is not None:
+            self._raise_deferred_exit()
+
+    def write_templates(self, log_time_ns: int, items: Iterable[tuple[int, JsonTemplate, tuple]]) -> None:
+        """Several `write_template` calls at one log time, in order: (channel id, template,
+        values) each. The same file as the single calls, with less bookkeeping per message."""
+        records = []
+        for channel_id, template, values in items:
+            text = template.format(values)
+            if text is None:
+                text = self._encode(template.to_dict(values))
+            records.append((channel_id, text.encode()))
+        self._append_many(log_time_ns, records)
         if self._deferred_exit_code is not None:
             self._raise_deferred_exit()
 
@@ -259,24 +476,86 @@ class McapLog:
     # public method after the critical method has returned.
 
     def _append(self, channel_id: int, log_time_ns: int, data: bytes) -> None:
+        self._append_many(log_time_ns, ((channel_id, data),))
+
+    def _append_many(self, log_time_ns: int, records: Sequence[tuple[int, bytes]]) -> None:
+        """Messages (channel id, JSON bytes) at one log time, in order. The chunk and flush
+        decisions are taken after each message exactly as for single writes."""
         # Validate before touching the Writer: an exception inside it (struct.error on a
         # negative time, say) would leave a half-written record in the chunk.
         if self._closed:
             raise ValueError(f"write to closed log {self.path}")
-        if channel_id not in self._channel_ids:
-            raise ValueError(f"unknown channel id {channel_id} in log {self.path}")
+        channel_ids = self._channel_ids
+        for channel_id, _ in records:
+            if channel_id not in channel_ids:
+                raise ValueError(f"unknown channel id {channel_id} in log {self.path}")
         log_time_ns = operator.index(log_time_ns)
         if not 0 <= log_time_ns < _UINT64_LIMIT:
             raise ValueError(f"log_time_ns must be in [0, 2**64), got {log_time_ns}")
-        self._writer.add_message(channel_id, log_time_ns, data, log_time_ns)
-        self._pending_chunk_bytes += _MESSAGE_RECORD_OVERHEAD_BYTES + len(data)
-        deadline_ns = self._next_flush_log_time_ns
-        if deadline_ns is None:
-            deadline_ns = self._next_flush_log_time_ns = log_time_ns + self._flush_period_ns
-        if log_time_ns >= deadline_ns or self._pending_chunk_bytes >= self._chunk_size_bytes:
-            self._writer.flush()  # closes the chunk and flushes the file object
-            self._pending_chunk_bytes = 0
-            self._next_flush_log_time_ns = log_time_ns + self._flush_period_ns
+        writer = self._writer
+        direct = self._direct
+        if direct is not None and "add_message" in writer.__dict__:
+            direct = None  # someone wrapped the Writer's add_message: honour it
+        stats, chunk = direct if direct is not None else (None, None)
+        flush_period_ns = self._flush_period_ns
+        chunk_size_bytes = self._chunk_size_bytes
+        header = _MESSAGE_HEADER.pack
+        n = len(records)
+        i = 0
+        while i < n:
+            # One run of messages up to (and including) the one after which the chunk closes.
+            pending = self._pending_chunk_bytes
+            deadline_ns = self._next_flush_log_time_ns
+            if deadline_ns is None:
+                deadline_ns = self._next_flush_log_time_ns = log_time_ns + flush_period_ns
+            close_chunk = log_time_ns >= deadline_ns
+            j = i
+            while j < n:
+                pending += _MESSAGE_RECORD_OVERHEAD_BYTES + len(records[j][1])
+                j += 1
+                if close_chunk or pending >= chunk_size_bytes:
+                    close_chunk = True
+                    break
+            if stats is None:
+                for channel_id, data in records[i:j]:
+                    writer.add_message(channel_id, log_time_ns, data, log_time_ns)
+            else:
+                # What Writer.add_message does with chunking on (mcap 1.x): statistics, the
+                # chunk's time range and message index, then the Message record into the chunk
+                # buffer (all messages of the run share the log time: the ranges move once).
+                if stats.message_count == 0 or log_time_ns < stats.message_start_time:
+                    stats.message_start_time = log_time_ns
+                if log_time_ns > stats.message_end_time:
+                    stats.message_end_time = log_time_ns
+                if chunk.num_messages == 0 or log_time_ns < chunk.message_start_time:
+                    chunk.message_start_time = log_time_ns
+                if log_time_ns > chunk.message_end_time:
+                    chunk.message_end_time = log_time_ns
+                counts = stats.channel_message_counts
+                indices = chunk.message_indices
+                buffer = chunk.record_writer._buffer
+                offset = buffer.tell()
+                parts = []
+                for channel_id, data in records[i:j]:
+                    counts[channel_id] += 1
+                    index = indices.get(channel_id)
+                    if not index:
+                        index = indices[channel_id] = _PackedMessageIndex(channel_id=channel_id, records=[])
+                    index.records.append((log_time_ns, offset))
+                    record = header(
+                        _MESSAGE_OPCODE, _MESSAGE_FIXED_BYTES + len(data), channel_id, 0, log_time_ns, log_time_ns,
+                    ) + data
+                    parts.append(record)
+                    offset += len(record)
+                stats.message_count += j - i
+                chunk.num_messages += j - i
+                buffer.write(b"".join(parts))
+            self._pending_chunk_bytes = pending
+            if close_chunk:
+                writer.flush()  # closes the chunk and flushes the file object
+                self._pending_chunk_bytes = 0
+                self._next_flush_log_time_ns = log_time_ns + flush_period_ns
+            i = j
 
     def _register(self, topic: str, schema_name: str, schema_bytes: bytes) -> int:
         if self._closed:
@@ -341,6 +620,7 @@ _CRITICAL_CODE_OBJECTS = frozenset(
     method.__code__
     for method in (
         McapLog._append,
+        McapLog._append_many,
         McapLog._register,
         McapLog._add_metadata,
         McapLog._flush_now,

@@ -128,6 +128,8 @@ def scripted_run(tmp_path, name: str) -> tuple[list[tuple], list]:
             trace.append((step.time_usec, s.xacc, s.yacc, s.zacc, s.xgyro, s.ygyro, s.zgyro, o.x, o.y, o.z))
             c = TRIM + 0.02 * math.sin(0.05 * k)
             peer.actuate(step.time_usec, [c, TRIM, c, TRIM])
+        # The next step's sensors prove the plant has applied (and logged) our last answer.
+        peer.next_step()
         peer.close()
         plant.terminate()
         # The sender's ephemeral UDP port is the only thing that differs between runs.
@@ -190,8 +192,9 @@ def test_fault_commands_acknowledged_and_effective_at_stated_time(plant, peer):
     ack = peer.wait_for("COMMAND_ACK", predicate=lambda a: a.command == mavlink.MAV_CMD_INJECT_FAILURE)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
     t_effect_us = ack.result_param2 * 1000
-    # The plant already sent the step after our last answer; "now" is the one after that.
-    assert t_effect_us == steps[-1].time_usec + 4000
+    # "Now" is the first step whose sensors have not been sent when the plant reads the command:
+    # the one after our last answer, or the one after that if the plant had already moved on.
+    assert t_effect_us in (steps[-1].time_usec + 2000, steps[-1].time_usec + 4000)
     steps += fly(peer, 10)
     zacc = {st.time_usec: st.one("HIL_SENSOR").zacc for st in steps}
     # Thrust units 3.5 → 2.5 from one step to the next (the state barely moves in 2 ms).

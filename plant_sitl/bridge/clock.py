@@ -3,7 +3,10 @@
 lockstep: for each step k the plant sends the sensors of t_k and waits for the FC's
 HIL_ACTUATOR_CONTROLS with time_usec = t_k; only then does it integrate to t_{k+1}. An unanswered
 step is re-sent every `resend_after_s`; time never advances unanswered. Runs as fast as both
-processes allow and gives identical outputs for identical inputs.
+processes allow and gives identical outputs for identical inputs. While waiting, the plant first
+writes its queued log records (`PlantProcess.after_send`), then sleeps in select — or, with
+`spin_s` > 0, busy-polls the socket that long first: it saves the scheduler's wake-up latency
+(tens to hundreds of µs on a VM) at the price of a busy core, so it is off by default.
 
 realtime: steps are paced to the wall clock × speed_factor. The FC's silence does not stop time;
 the last actuator command is held for `command_hold_s`, then the rotors stop (as PX4's simulator
@@ -30,15 +33,23 @@ def run_lockstep(proc: "PlantProcess", end_step: int | None) -> None:
     selector = selectors.DefaultSelector()
     selector.register(proc.endpoint.sock, selectors.EVENT_READ)
     proc.wait_for_peer(selector)
+    spin_s = clock.spin_s
     while end_step is None or sim.step_index < end_step:
         datagram = proc.sensor_datagram()
         proc.send_to_peer(datagram)
+        proc.after_send()  # the log's encoding, while the flight controller computes
         target = sim.time_us
         silent_since = time.monotonic()
         last_send = silent_since
+        spin_until = time.perf_counter() + spin_s if spin_s > 0.0 else 0.0
         answered = None
         while answered is None:
-            if not selector.select(timeout=clock.resend_after_s):
+            if spin_until and time.perf_counter() < spin_until:
+                # Busy-poll: no sleep, so no scheduler wake-up latency when the answer comes.
+                commands = proc.drain()
+                if not commands:
+                    continue
+            elif not selector.select(timeout=clock.resend_after_s):
                 now = time.monotonic()
                 if clock.peer_timeout_s and now - silent_since > clock.peer_timeout_s:
                     raise PeerTimeout(f"no answer to step at t = {target} µs for {clock.peer_timeout_s} s")
@@ -47,7 +58,9 @@ def run_lockstep(proc: "PlantProcess", end_step: int | None) -> None:
                     proc.send_to_peer(datagram)
                     last_send = now
                 continue
-            for command in proc.drain():
+            else:
+                commands = proc.drain()
+            for command in commands:
                 if command.time_usec == target:
                     answered = command
                 elif command.time_usec > target:
@@ -68,6 +81,7 @@ def run_realtime(proc: "PlantProcess", end_step: int | None) -> None:
     while end_step is None or sim.step_index < end_step:
         if proc.peer is not None:
             proc.send_to_peer(proc.sensor_datagram())
+        proc.after_send()
         next_tick += wall_period
         latest = None
         while True:

@@ -4,6 +4,12 @@ Message set and conventions: shared/reference/mavlink-interop.md ("Plant ↔ fli
 "ODOMETRY", "Rotor speed telemetry", "Failure injection"), and sitl_common/sim_protocol.py for
 the simulation-control commands. The bridge never touches a socket: it turns a simulator step
 into one datagram and a datagram into actions, so the clock loops (clock.py) own all I/O.
+
+Speed: the per-step messages are packed by `sitl_common.fast_codec.FastMessage` from the values
+at hand (byte-identical to pymavlink's `msg.pack`), and a datagram that is exactly one
+HIL_ACTUATOR_CONTROLS frame is decoded without pymavlink's parser; everything else goes through
+pymavlink. All frames the plant sends carry one continuous sequence number (`pack_message` for
+the pymavlink-packed ones).
 """
 
 from __future__ import annotations
@@ -23,7 +29,20 @@ from plant_sitl.simulator import (
     RotorEffectivenessEvent,
     Simulator,
 )
+from plant_sitl.sensors.models import (
+    READING_ACCEL,
+    READING_GPS_VEL,
+    READING_GYRO,
+    READING_MAG,
+    READING_ODO_POS,
+    READING_ODO_RATE,
+    READING_PRESSURE,
+    READING_PRESSURE_ALT,
+    READING_RPM,
+    READING_TEMPERATURE,
+)
 from plant_sitl.sim_params import SimParameters
+from sitl_common.fast_codec import FastMessage, fast_decode_allowed, note_received, pack_message
 from sitl_common.mavlink_io import make_codec, mavlink, statustext_messages
 from sitl_common.sim_protocol import (
     ARMED_MODE_FLAG,
@@ -33,7 +52,6 @@ from sitl_common.sim_protocol import (
     SIM_CMD_ROTOR_EFFECTIVENESS,
     SIM_CMD_WIND,
     SYSTEM_ID,
-    rpm_from_rad_s,
 )
 
 # HIL_SENSOR.fields_updated: accel 0x7 | gyro 0x38 | mag 0x1C0 | abs pressure, pressure alt,
@@ -41,6 +59,24 @@ from sitl_common.sim_protocol import (
 HIL_SENSOR_FIELDS = 0x7 | 0x38 | 0x1C0 | 0x1A00
 _NAN21 = [math.nan] * 21
 _GUST_AXES = {1: "north", 2: "east", 3: "down"}
+
+# Packers of the messages sent every step (values in wire order, see FastMessage).
+HIL_SENSOR = FastMessage(mavlink.MAVLink_hil_sensor_message)
+ODOMETRY = FastMessage(mavlink.MAVLink_odometry_message, fixed={
+    "frame_id": mavlink.MAV_FRAME_LOCAL_NED,
+    "child_frame_id": mavlink.MAV_FRAME_BODY_FRD,
+    "pose_covariance": _NAN21,  # NaN first = unknown
+    "velocity_covariance": _NAN21,
+    "reset_counter": 0,
+    "estimator_type": mavlink.MAV_ESTIMATOR_TYPE_MOCAP,
+    "quality": 100,
+})
+RAW_RPM = FastMessage(mavlink.MAVLink_raw_rpm_message)
+HIL_GPS = FastMessage(mavlink.MAVLink_hil_gps_message)
+HIL_STATE_QUATERNION = FastMessage(mavlink.MAVLink_hil_state_quaternion_message)
+HIL_ACTUATOR_CONTROLS = FastMessage(mavlink.MAVLink_hil_actuator_controls_message)
+_MG_PER_M_S2 = 1000.0 / 9.80665
+_TWO_PI = 2.0 * 3.141592653589793  # as sim_protocol.rpm_from_rad_s computes it (test_fast_codec)
 
 
 @dataclass
@@ -71,7 +107,8 @@ class PlantBridge:
         self.params = SimParameters(sim)
         gt_rate = sim.config.clock.ground_truth_rate_hz
         self.ground_truth_period_steps = max(1, round(1.0 / (gt_rate * sim.period_s)))
-        self.sent_messages: list[mavlink.MAVLink_message] = []  # the last datagram's messages
+        # The last datagram's messages: (packer, values in wire order), what the log records.
+        self.sent: list[tuple[FastMessage, tuple]] = []
         self.last_requests: list[mavlink.MAVLink_message] = []  # commands/params of the last datagram
         self._statustext_count = 0
         self._rejected_actuators = 0
@@ -84,63 +121,73 @@ class PlantBridge:
         r = sim.readings
         t_us = sim.time_us
         codec = self.codec
-        msgs: list[mavlink.MAVLink_message] = []
-        a, g, m = r.accel_body_m_s2, r.gyro_body_rad_s, r.mag_body_gauss
-        msgs.append(
-            mavlink.MAVLink_hil_sensor_message(
-                t_us, a[0], a[1], a[2], g[0], g[1], g[2], m[0], m[1], m[2],
-                r.abs_pressure_hpa, 0.0, r.pressure_alt_m, r.temperature_c, HIL_SENSOR_FIELDS, 0,
-            )
-        )
-        odo = r.odometry
-        if odo is not None:
-            p, q, v, w = odo.position_ned_m, odo.quaternion, odo.velocity_body_frd_m_s, odo.angular_rate_body_rad_s
-            msgs.append(
-                mavlink.MAVLink_odometry_message(
-                    t_us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-                    p[0], p[1], p[2], [q[0], q[1], q[2], q[3]], v[0], v[1], v[2], w[0], w[1], w[2],
-                    _NAN21, _NAN21, 0, mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100,
-                )
-            )
-        rpm = r.rotor_speeds_rad_s
+        v = r.tolist()  # Python floats: cheaper to index and to pack than numpy scalars
+        a, g, m = READING_ACCEL, READING_GYRO, READING_MAG
+        sensor = (t_us, v[a], v[a + 1], v[a + 2], v[g], v[g + 1], v[g + 2], v[m], v[m + 1], v[m + 2],
+                  v[READING_PRESSURE], 0.0, v[READING_PRESSURE_ALT], v[READING_TEMPERATURE], HIL_SENSOR_FIELDS, 0)
+        sent = [(HIL_SENSOR, sensor)]
+        frames = [HIL_SENSOR.pack(codec, *sensor)]
+        if r.odometry_due:
+            # The row holds position, quaternion, body velocity, rates in ODOMETRY's wire order.
+            odo = (t_us, *v[READING_ODO_POS:READING_ODO_RATE + 3])
+            sent.append((ODOMETRY, odo))
+            frames.append(ODOMETRY.pack(codec, *odo))
+        pack_rpm = RAW_RPM.pack
         for i in range(4):
-            msgs.append(mavlink.MAVLink_raw_rpm_message(i, rpm_from_rad_s(rpm[i])))
+            rpm = (v[READING_RPM + i] * 60.0 / _TWO_PI, i)  # = rpm_from_rad_s, inlined
+            sent.append((RAW_RPM, rpm))
+            frames.append(pack_rpm(codec, *rpm))
         gps = r.gps
         if gps is not None:
-            vn, ve, vd = gps.vel_ned_m_s
+            vn, ve, vd = v[READING_GPS_VEL:READING_GPS_VEL + 3]
             ground_speed = math.hypot(vn, ve)
             cog = round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100) % 36000 if ground_speed > 0.1 else 65535
-            msgs.append(
-                mavlink.MAVLink_hil_gps_message(
-                    t_us, gps.fix_type, round(gps.lat_deg * 1e7), round(gps.lon_deg * 1e7),
-                    round(gps.alt_amsl_m * 1000), min(65535, round(gps.eph_m * 100)),
-                    min(65535, round(gps.epv_m * 100)), min(65535, round(ground_speed * 100)),
-                    _cm_s(vn), _cm_s(ve), _cm_s(vd), cog, gps.satellites, 0, 0,
-                )
+            fix = (
+                t_us, round(gps.lat_deg * 1e7), round(gps.lon_deg * 1e7), round(gps.alt_amsl_m * 1000),
+                min(65535, round(gps.eph_m * 100)), min(65535, round(gps.epv_m * 100)),
+                min(65535, round(ground_speed * 100)), _cm_s(vn), _cm_s(ve), _cm_s(vd), cog,
+                gps.fix_type, gps.satellites, 0, 0,
             )
+            sent.append((HIL_GPS, fix))
+            frames.append(HIL_GPS.pack(codec, *fix))
         if sim.step_index % self.ground_truth_period_steps == 0:
-            msgs.append(self._ground_truth_message(t_us))
-        self.sent_messages = msgs
-        return b"".join(msg.pack(codec) for msg in msgs)
+            truth = self._ground_truth_values(t_us)
+            sent.append((HIL_STATE_QUATERNION, truth))
+            frames.append(HIL_STATE_QUATERNION.pack(codec, *truth))
+        self.sent = sent
+        return b"".join(frames)
 
-    def _ground_truth_message(self, t_us: int) -> mavlink.MAVLink_hil_state_quaternion_message:
+    def _ground_truth_values(self, t_us: int) -> tuple:
+        """HIL_STATE_QUATERNION fields (wire order = field order)."""
         model = self.sim.model
-        q, w, v = model.quaternion, model.rate_body_rad_s, model.velocity_ned_m_s
+        s = model.state.tolist()
         lat, lon, alt = self.sim.sensors.geodetic_from_ned(model.position_ned_m)
         airspeed = float(np.linalg.norm(model.breakdown[15:18]))
-        f = model.specific_force_body_m_s2
-        mg = 1000.0 / 9.80665
-        return mavlink.MAVLink_hil_state_quaternion_message(
-            t_us, [q[0], q[1], q[2], q[3]], w[0], w[1], w[2], round(lat * 1e7), round(lon * 1e7),
-            round(alt * 1000), _cm_s(v[0]), _cm_s(v[1]), _cm_s(v[2]),
+        f0, f1, f2 = model.breakdown[18:21].tolist()  # specific force
+        mg = _MG_PER_M_S2
+        return (
+            t_us, s[6], s[7], s[8], s[9], s[10], s[11], s[12], round(lat * 1e7), round(lon * 1e7),
+            round(alt * 1000), _cm_s(s[3]), _cm_s(s[4]), _cm_s(s[5]),
             min(65535, round(airspeed * 100)), min(65535, round(airspeed * 100)),
-            _int16(f[0] * mg), _int16(f[1] * mg), _int16(f[2] * mg),
+            _int16(f0 * mg), _int16(f1 * mg), _int16(f2 * mg),
         )
 
     # ------------------------------------------------------------------ in
     def handle_datagram(self, data: bytes) -> Incoming:
         incoming = Incoming()
         self.last_requests = []
+        codec = self.codec
+        if fast_decode_allowed(codec):
+            # The lockstep case: one HIL_ACTUATOR_CONTROLS per datagram (wire order: time_usec,
+            # flags, controls[16], mode). Anything else is pymavlink's.
+            values = HIL_ACTUATOR_CONTROLS.unpack_frame(data)
+            if values is not None:
+                note_received(codec, len(data))
+                incoming.is_peer_traffic = True
+                command = self._actuator_command(values[0], list(values[2:6]), values[18], values[1])
+                if command is not None:
+                    incoming.actuators.append(command)
+                return incoming
         try:
             messages = self.codec.parse_buffer(data) or []
         except Exception as exc:  # robust_parsing makes this rare; never let input kill the plant
@@ -168,19 +215,25 @@ class PlantBridge:
         return incoming
 
     def _decode_actuators(self, msg: mavlink.MAVLink_hil_actuator_controls_message) -> ActuatorCommand | None:
-        controls = list(msg.controls[:4])
-        armed = bool(msg.mode & ARMED_MODE_FLAG)
+        return self._actuator_command(msg.time_usec, list(msg.controls[:4]), msg.mode, msg.flags)
+
+    def _actuator_command(self, time_usec: int, controls: list[float], mode: int, flags: int) -> ActuatorCommand | None:
+        armed = bool(mode & ARMED_MODE_FLAG)
+        if armed and len(controls) == 4:
+            c0, c1, c2, c3 = controls  # the usual case: four values in range (NaN fails every test)
+            if 0.0 <= c0 <= 1.0 and 0.0 <= c1 <= 1.0 and 0.0 <= c2 <= 1.0 and 0.0 <= c3 <= 1.0:
+                return ActuatorCommand(time_usec, controls, armed, bool(flags & 1))
         if armed and not all(math.isfinite(c) for c in controls):
             self._rejected_actuators += 1
             self.notify(
                 "error",
-                f"actuators rejected (non-finite): {controls} at {msg.time_usec} µs; previous command kept",
+                f"actuators rejected (non-finite): {controls} at {time_usec} µs; previous command kept",
             )
             return None
         if armed and any(c < 0.0 or c > 1.0 for c in controls):
             self._clamped_actuators += 1
-            self.notify("warning", f"actuators clamped to [0, 1]: {controls} at {msg.time_usec} µs")
-        return ActuatorCommand(msg.time_usec, controls, armed, bool(msg.flags & 1))
+            self.notify("warning", f"actuators clamped to [0, 1]: {controls} at {time_usec} µs")
+        return ActuatorCommand(time_usec, controls, armed, bool(flags & 1))
 
     def _handle_command(self, msg) -> bytes | None:
         command = msg.command
@@ -242,11 +295,11 @@ class PlantBridge:
         ack = mavlink.MAVLink_command_ack_message(
             msg.command, result, 0, result_param2, msg.get_srcSystem(), msg.get_srcComponent()
         )
-        return ack.pack(self.codec)
+        return pack_message(ack, self.codec)
 
     def status_text(self, severity: int, text: str) -> bytes:
         self._statustext_count += 1
-        return b"".join(m.pack(self.codec) for m in statustext_messages(severity, text, self._statustext_count))
+        return b"".join(pack_message(m, self.codec) for m in statustext_messages(severity, text, self._statustext_count))
 
 
 class _Unsupported(Exception):

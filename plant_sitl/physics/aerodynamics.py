@@ -92,6 +92,62 @@ def _regressor(alpha: float, mu: float, out: np.ndarray) -> None:
 
 
 @jit
+def _ct_cq(alpha: float, mu: float, k_ct: np.ndarray, k_cq: np.ndarray) -> tuple[float, float]:
+    """(P(α, μ)·kCt, P(α, μ)·kCq): `_regressor` and the two dot products, summed in index order,
+    without the regressor array (the same operations, hence the same bits)."""
+    mu2 = mu * mu
+    mu3 = mu2 * mu
+    a2 = alpha * alpha
+    r4 = mu3 * mu
+    r5 = mu3 * mu2
+    r6 = mu * alpha
+    r7 = mu2 * alpha
+    r8 = mu3 * alpha
+    r9 = mu3 * mu * alpha
+    r10 = mu * a2
+    r11 = mu2 * a2
+    r12 = mu3 * a2
+    r13 = mu * a2 * alpha
+    r14 = mu2 * a2 * alpha
+    r15 = mu * a2 * a2
+    ct = 0.0
+    cq = 0.0
+    ct += 1.0 * k_ct[0]
+    cq += 1.0 * k_cq[0]
+    ct += mu * k_ct[1]
+    cq += mu * k_cq[1]
+    ct += mu2 * k_ct[2]
+    cq += mu2 * k_cq[2]
+    ct += mu3 * k_ct[3]
+    cq += mu3 * k_cq[3]
+    ct += r4 * k_ct[4]
+    cq += r4 * k_cq[4]
+    ct += r5 * k_ct[5]
+    cq += r5 * k_cq[5]
+    ct += r6 * k_ct[6]
+    cq += r6 * k_cq[6]
+    ct += r7 * k_ct[7]
+    cq += r7 * k_cq[7]
+    ct += r8 * k_ct[8]
+    cq += r8 * k_cq[8]
+    ct += r9 * k_ct[9]
+    cq += r9 * k_cq[9]
+    ct += r10 * k_ct[10]
+    cq += r10 * k_cq[10]
+    ct += r11 * k_ct[11]
+    cq += r11 * k_cq[11]
+    ct += r12 * k_ct[12]
+    cq += r12 * k_cq[12]
+    ct += r13 * k_ct[13]
+    cq += r13 * k_cq[13]
+    ct += r14 * k_ct[14]
+    cq += r14 * k_cq[14]
+    ct += r15 * k_ct[15]
+    cq += r15 * k_cq[15]
+    return ct, cq
+
+
+@jit
 def _p3_dot(x1: float, x2: float, k: np.ndarray) -> float:
     """P3(x1, x2)·k with P3 = [x1, x1², x1·x2, x1³, x1·x2², x1²·x2]."""
     return (
@@ -143,7 +199,6 @@ def aero_forces_moments(
     k5 = tables.rotor_inplane[1]
     k6 = tables.rotor_inplane[2]
     k7 = tables.rotor_inplane[3]
-    reg = np.empty(16)
     for j in range(3):
         rotor_force[j] = 0.0
         rotor_moment[j] = 0.0
@@ -168,12 +223,7 @@ def aero_forces_moments(
             mu = min(speed / tip_speed, ADVANCE_RATIO_MAX)
         horizontal = math.sqrt(u * u + v * v)
         alpha = math.atan2(w, horizontal)  # atan(w/√(u²+v²)), and 0 for the 0/0 case
-        _regressor(alpha, mu, reg)
-        ct = 0.0
-        cq = 0.0
-        for j in range(16):
-            ct += reg[j] * tables.k_ct[j]
-            cq += reg[j] * tables.k_cq[j]
+        ct, cq = _ct_cq(alpha, mu, tables.k_ct, tables.k_cq)
         if ct < 0.0:
             ct = 0.0  # the polynomial goes negative in fast axial climb; a rotor cannot pull down
         eff = effectiveness[i]

@@ -20,10 +20,12 @@ from plant_sitl.physics.aerodynamics import AeroCoefficients, AIR_DENSITY_KG_M3,
 from plant_sitl.physics.dynamics import (
     BD_SPECIFIC_FORCE,
     BREAKDOWN_SIZE,
+    RK4_WORK_SHAPE,
     STATE_SIZE,
     BodyConstants,
-    derivative,
-    rk4_step,
+    evaluate_kernel,
+    integrate_kernel,
+    pack_constants,
 )
 from sitl_common.airframe import BEBOP2, Airframe
 from sitl_common.rotations import euler_to_quat, quat_to_dcm, quat_to_euler
@@ -83,6 +85,7 @@ class QuadrotorModel:
             raise ValueError(f"step_s must be positive, got {step_s}")
         self.config = config
         self.step_s = step_s
+        self._substeps = config.substeps
         af = config.airframe
         inertia = af.inertia_matrix
         tables = make_tables(config.aero)
@@ -119,6 +122,7 @@ class QuadrotorModel:
         self.crash_reason = ""
         self.crash_time_s = math.nan
         self._scratch = np.zeros(STATE_SIZE)
+        self._rk4_work = np.zeros(RK4_WORK_SHAPE)
         self._free_specific_force = np.zeros(3)  # body forces / m, without the ground's reaction
         self.reset(InitialState())
 
@@ -163,11 +167,12 @@ class QuadrotorModel:
         caller may change faults or wind at the new time in between (the simulator does)."""
         self.rotor_command[:] = rotor_cmd_rad_s
         self.wind_ned_m_s[:] = wind_ned_m_s
-        # Lift-off is judged on the forces of the state at the start of the step.
-        accel_down_start = self._accel_down()
-        rk4_step(
+        # Lift-off is judged on the forces of the state at the start of the step (computed by
+        # the kernel before it integrates: (L_IB f)[2] + g with f = the free specific force).
+        accel_down_start = integrate_kernel(
             self.state, self.rotor_command, self.effectiveness, self.wind_ned_m_s,
-            self.constants, self.step_s, self.config.substeps, self.breakdown,
+            self._packed_constants, self.step_s, self._substeps, self.breakdown, self._rk4_work,
+            self._free_specific_force,
         )
         self.step_index += 1
         self.time_s = self.step_index * self.step_s
@@ -178,16 +183,20 @@ class QuadrotorModel:
         self.wind_ned_m_s[:] = wind_ned_m_s
         self._evaluate()
 
-    def _accel_down(self) -> float:
-        dcm = quat_to_dcm(self.state[6:10])
-        return float((dcm @ self._free_specific_force)[2] + self.constants.gravity_m_s2)
+    @property
+    def constants(self) -> BodyConstants:
+        return self._constants
+
+    @constants.setter
+    def constants(self, value: BodyConstants) -> None:
+        self._constants = value
+        self._packed_constants = pack_constants(value)  # the form the hot-path kernels take
 
     def _evaluate(self) -> None:
-        derivative(
+        evaluate_kernel(
             self.state, self.rotor_command, self.effectiveness, self.wind_ned_m_s,
-            self.constants, self._scratch, self.breakdown,
+            self._packed_constants, self._scratch, self.breakdown, self._free_specific_force,
         )
-        self._free_specific_force[:] = self.breakdown[BD_SPECIFIC_FORCE]
         if self.on_ground:
             self._rest_specific_force()
 

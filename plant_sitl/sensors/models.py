@@ -59,6 +59,14 @@ _R_ODO_VEL = 26  # 3
 _R_ODO_RATE = 29  # 3
 _R_RPM = 32  # 4
 _ROW_SIZE = 36
+# The same layout, public: indices into `SensorReadings.tolist()` (the bridge's hot path).
+# ODOMETRY's fields follow each other in its wire order: position, quaternion, velocity, rates.
+assert (_R_ODO_POS + 3, _R_ODO_QUAT + 4, _R_ODO_VEL + 3) == (_R_ODO_QUAT, _R_ODO_VEL, _R_ODO_RATE)
+READING_TIME, READING_ACCEL, READING_GYRO, READING_MAG = _R_TIME, _R_ACCEL, _R_GYRO, _R_MAG
+READING_PRESSURE, READING_PRESSURE_ALT, READING_TEMPERATURE = _R_PRESSURE, _R_PRESSURE_ALT, _R_TEMPERATURE
+READING_LAT, READING_LON, READING_ALT, READING_GPS_VEL = _R_LAT, _R_LON, _R_ALT, _R_GPS_VEL
+READING_ODO_POS, READING_ODO_QUAT, READING_ODO_VEL, READING_ODO_RATE = _R_ODO_POS, _R_ODO_QUAT, _R_ODO_VEL, _R_ODO_RATE
+READING_RPM, READING_SIZE = _R_RPM, _ROW_SIZE
 
 # ---------------------------------------------------------------------------- noise columns
 _N_ACCEL = 0  # 3
@@ -321,6 +329,11 @@ class SensorReadings:
     def to_vector(self) -> np.ndarray:
         """A copy of the whole reading as one flat row (for logging or comparison)."""
         return self._row.copy()
+
+    def tolist(self) -> list[float]:
+        """The whole reading row as Python floats, indexed by the READING_* constants (one call
+        instead of a numpy scalar per field: what the MAVLink bridge encodes from)."""
+        return self._row.tolist()
 
     def copy(self) -> "SensorReadings":
         g = self._gps
