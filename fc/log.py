@@ -111,7 +111,7 @@ def _control_template(mode: str, output: str, n_controls: int) -> JsonTemplate:
     return JsonTemplate(layout)
 
 
-def control_values(est, vehicle, cascade, output) -> tuple[JsonTemplate, tuple]:  # noqa: ANN001
+def control_values(est, vehicle, cascade, output) -> tuple[JsonTemplate, tuple]:
     """The /fc/control record of one step as (template, flat values)."""
     c = vehicle.commander
     ref = c.reference
@@ -129,7 +129,7 @@ def control_values(est, vehicle, cascade, output) -> tuple[JsonTemplate, tuple]:
     return _control_template(c.mode.name, output.mode, len(output.controls)), values
 
 
-def control_record(est, vehicle, cascade, output) -> dict[str, Any]:  # noqa: ANN001
+def control_record(est, vehicle, cascade, output) -> dict[str, Any]:
     """The /fc/control record of one step as a dict (what `FcLog.step` writes)."""
     template, values = control_values(est, vehicle, cascade, output)
     return template.to_dict(values)

@@ -19,7 +19,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from fc.jit import jit
 from fc.state import Estimate
+
+
+@jit
+def first_order_filter_kernel(value, x, alpha, initialised):
+    """value ← x on the first sample, else value + α (x − value), element-wise."""
+    for i in range(value.size):
+        value[i] = value[i] + alpha * (x[i] - value[i]) if initialised else x[i]
 
 
 class FirstOrderFilter:
@@ -32,15 +40,33 @@ class FirstOrderFilter:
         self.initialised = False
 
     def update(self, x: np.ndarray) -> np.ndarray:
-        if not self.initialised:
-            self.value[:] = x
-            self.initialised = True
-        else:
-            self.value += self.alpha * (x - self.value)
+        first_order_filter_kernel(self.value, x, self.alpha, self.initialised)
+        self.initialised = True
         return self.value
 
     def reset(self) -> None:
         self.initialised = False
+
+
+# Where each measured signal sits in the stacked vector that one filter smooths.
+_ACCEL, _THRUST_VECTOR, _RATE_DOT, _THRUST_PER_MASS, _ROTOR_SQ, _SIZE = 0, 3, 6, 9, 10, 14
+
+
+@jit
+def measured_terms_kernel(rate, last_rate, have_rate, step_s, specific_force, accel_ned, body_to_ned,
+                          rotor_speed, raw):
+    """The unfiltered terms of the module docstring, stacked into `raw` (layout above):
+    P̈ = L_IB f + g, u_tr,0 = L_IB [0, 0, f_z], Ω̇ by backward difference of the gyro (zero on the
+    first sample), T/m = −f_z and ω². Then last_rate ← rate."""
+    f_z = specific_force[2]
+    for i in range(3):
+        raw[_ACCEL + i] = accel_ned[i]
+        raw[_THRUST_VECTOR + i] = body_to_ned[i, 2] * f_z
+        raw[_RATE_DOT + i] = (rate[i] - last_rate[i]) / step_s if have_rate else 0.0
+        last_rate[i] = rate[i]
+    raw[_THRUST_PER_MASS] = -f_z
+    for i in range(4):
+        raw[_ROTOR_SQ + i] = rotor_speed[i] * rotor_speed[i]
 
 
 class IncrementalTerms:
@@ -48,42 +74,30 @@ class IncrementalTerms:
 
     def __init__(self, time_constant_s: float, step_s: float) -> None:
         self.step_s = step_s
-        # One filter per signal, all with the same dynamics (synchronisation).
-        self._accel = FirstOrderFilter(3, time_constant_s, step_s)
-        self._thrust_vec = FirstOrderFilter(3, time_constant_s, step_s)
-        self._rate_dot = FirstOrderFilter(3, time_constant_s, step_s)
-        self._thrust_per_mass = FirstOrderFilter(1, time_constant_s, step_s)
-        self._rotor_sq = FirstOrderFilter(4, time_constant_s, step_s)
+        # All signals stacked through one filter: the same dynamics for each (synchronisation).
+        self._raw = np.zeros(_SIZE)
+        self._filter = FirstOrderFilter(_SIZE, time_constant_s, step_s)
         self._last_rate = np.zeros(3)
         self._have_rate = False
-        self.rate_dot_raw = np.zeros(3)  # unfiltered gyro derivative (for ε logging)
-        self.accel_ned_0 = np.zeros(3)
-        self.thrust_vector_0 = np.zeros(3)
-        self.rate_dot_0 = np.zeros(3)
-        self.thrust_per_mass_0 = 0.0
-        self.rotor_speed_sq_0 = np.zeros(4)
-        self._buf3 = np.zeros(3)
-        self._buf1 = np.zeros(1)
+        filtered = self._filter.value
+        # Views into the stacked vectors, valid after each `update`:
+        self.rate_dot_raw = self._raw[_RATE_DOT:_RATE_DOT + 3]  # unfiltered gyro derivative (for ε logging)
+        self.accel_ned_0 = filtered[_ACCEL:_ACCEL + 3]
+        self.thrust_vector_0 = filtered[_THRUST_VECTOR:_THRUST_VECTOR + 3]
+        self.rate_dot_0 = filtered[_RATE_DOT:_RATE_DOT + 3]
+        self.rotor_speed_sq_0 = filtered[_ROTOR_SQ:_ROTOR_SQ + 4]
+
+    @property
+    def thrust_per_mass_0(self) -> float:
+        return float(self._filter.value[_THRUST_PER_MASS])
 
     def reset(self) -> None:
-        for f in (self._accel, self._thrust_vec, self._rate_dot, self._thrust_per_mass, self._rotor_sq):
-            f.reset()
+        self._filter.reset()
         self._have_rate = False
 
     def update(self, est: Estimate, body_to_ned: np.ndarray) -> None:
-        rate = est.rate_body_rad_s
-        if self._have_rate:
-            np.subtract(rate, self._last_rate, out=self.rate_dot_raw)
-            self.rate_dot_raw /= self.step_s
-        else:
-            self.rate_dot_raw[:] = 0.0
-            self._have_rate = True
-        self._last_rate[:] = rate
-        f_z = est.specific_force_body_m_s2[2]
-        self.accel_ned_0[:] = self._accel.update(est.accel_ned_m_s2)
-        np.multiply(body_to_ned[:, 2], f_z, out=self._buf3)
-        self.thrust_vector_0[:] = self._thrust_vec.update(self._buf3)
-        self.rate_dot_0[:] = self._rate_dot.update(self.rate_dot_raw)
-        self._buf1[0] = -f_z
-        self.thrust_per_mass_0 = float(self._thrust_per_mass.update(self._buf1)[0])
-        self.rotor_speed_sq_0[:] = self._rotor_sq.update(est.rotor_speed_rad_s * est.rotor_speed_rad_s)
+        measured_terms_kernel(est.rate_body_rad_s, self._last_rate, self._have_rate, self.step_s,
+                              est.specific_force_body_m_s2, est.accel_ned_m_s2, body_to_ned,
+                              est.rotor_speed_rad_s, self._raw)
+        self._have_rate = True
+        self._filter.update(self._raw)

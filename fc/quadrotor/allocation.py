@@ -190,6 +190,11 @@ class ControlAllocator:
         return cls(model.g_m, config)
 
     @property
+    def clean_report(self) -> AllocationReport:
+        """The report of a command that needed no limiting."""
+        return self._clean_report
+
+    @property
     def rotor_speed_sq_limits_rad2_s2(self) -> tuple[float, float]:
         return self._lo, self._hi
 

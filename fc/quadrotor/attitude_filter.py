@@ -11,9 +11,25 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
+from fc.jit import jit
+
+
+@jit
+def filter_update_kernel(ad, bd, a, b, position, rate, accel, target):
+    """One exact ZOH step of every channel: [x; ẋ] ← Ad [x; ẋ] + Bd x_r, then ẍ = A[1] [x; ẋ] + B[1] x_r."""
+    for i in range(position.size):
+        x0, x1, x_r = position[i], rate[i], target[i]
+        position[i] = ad[0, 0] * x0 + ad[0, 1] * x1 + bd[0] * x_r
+        rate[i] = ad[1, 0] * x0 + ad[1, 1] * x1 + bd[1] * x_r
+        accel[i] = a[1, 0] * position[i] + a[1, 1] * rate[i] + b[1] * x_r
+
 
 class AttitudeCommandFilter:
-    def __init__(self, natural_freq_rad_s: float, damping: float, step_s: float, channels: int = 2) -> None:
+    """`position`, `rate`, `accel`: the outputs, new arrays unless `outputs` gives three
+    (e.g. views into the caller's η_c, η̇_c, η̈_c), which are then written in place."""
+
+    def __init__(self, natural_freq_rad_s: float, damping: float, step_s: float, channels: int = 2,
+                 outputs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
         w, z = natural_freq_rad_s, damping
         a = np.array([[0.0, 1.0], [-w * w, -2.0 * z * w]])
         b = np.array([0.0, w * w])
@@ -26,21 +42,19 @@ class AttitudeCommandFilter:
         self._bd = e[:2, 2].copy()
         self._a = a
         self._b = b
-        self.position = np.zeros(channels)
-        self.rate = np.zeros(channels)
-        self.accel = np.zeros(channels)
+        if outputs is None:
+            outputs = (np.zeros(channels), np.zeros(channels), np.zeros(channels))
+        if any(out.shape != (channels,) for out in outputs):
+            raise ValueError(f"outputs must be three arrays of {channels} channels")
+        self.position, self.rate, self.accel = outputs
 
     def reset(self, position: np.ndarray) -> None:
         self.position[:] = position
         self.rate[:] = 0.0
         self.accel[:] = 0.0
 
-    def update(self, target: np.ndarray) -> None:
+    def update(self, target) -> None:  # an array or tuple of floats, one per channel
         """Advance one step toward `target`; position, rate, accel are then the new outputs."""
-        ad, bd, a, b = self._ad, self._bd, self._a, self._b
-        x0 = self.position.copy()
-        x1 = self.rate
-        self.position[:] = ad[0, 0] * x0 + ad[0, 1] * x1 + bd[0] * target
-        new_rate = ad[1, 0] * x0 + ad[1, 1] * x1 + bd[1] * target
-        self.rate[:] = new_rate
-        self.accel[:] = a[1, 0] * self.position + a[1, 1] * self.rate + b[1] * target
+        if len(target) != self.position.size:
+            raise ValueError(f"need {self.position.size} targets, got {len(target)}")
+        filter_update_kernel(self._ad, self._bd, self._a, self._b, self.position, self.rate, self.accel, target)

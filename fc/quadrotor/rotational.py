@@ -20,14 +20,14 @@ import math
 import numpy as np
 
 from fc.estimation.incremental import IncrementalTerms
+from fc.jit import jit, wrap_pi
 from fc.quadrotor.controller_model import ControllerModel
-from fc.smc import INTSMC, NTSMC, INTSMCOutput, NTSMCOutput, SlidingModeGains
+from fc.smc import INTSMC, NTSMC, INTSMCOutput, NTSMCOutput, SlidingModeGains, residual_perturbation
 from fc.state import Estimate
-from sitl_common.rotations import wrap_pi
 
 
-def euler_rate_matrix_and_derivative(roll: float, pitch: float, roll_rate: float, pitch_rate: float,
-                                     e_out: np.ndarray, e_dot_out: np.ndarray) -> None:
+@jit
+def euler_rate_matrix_and_derivative(roll, pitch, roll_rate, pitch_rate, e_out, e_dot_out):
     """E(η) of Eq. (32a) and its time derivative Ė = ∂E/∂φ φ̇ + ∂E/∂θ θ̇ (both 3 × 3)."""
     sr, cr = math.sin(roll), math.cos(roll)
     sp, cp = math.sin(pitch), math.cos(pitch)
@@ -47,6 +47,44 @@ def euler_rate_matrix_and_derivative(roll: float, pitch: float, roll_rate: float
     e_dot_out[2, 2] = -sr / cp * roll_rate + cr * sp * sec2 * pitch_rate
 
 
+@jit
+def _matvec_add(m, x, offset, out):
+    """out = offset + m x (3 × 3, 3-vectors); `offset` None means zero."""
+    for i in range(3):
+        total = m[i, 0] * x[0] + m[i, 1] * x[1] + m[i, 2] * x[2]
+        out[i] = total if offset is None else offset[i] + total
+
+
+@jit
+def inner_loop_signals(euler, rate, rate_dot_raw, rate_dot_0, eta_c, eta_c_dot, eta_c_ddot,
+                       thrust_error, thrust_rate_error, thrust_per_mass_ref, thrust_per_mass, thrust_per_mass_0,
+                       e_mat, e_dot_mat, eta_dot, drift, e, e_dot, y_r_ddot, y_ddot_measured, y_ddot_0):
+    """Everything the loop feeds Eq. (7)/(14) with, from the measured η, Ω, Ω̇ and T/m:
+    E(η) and η̇ = E Ω, then Ė (it needs η̇) and the drift [Ė Ω; 0]; the errors
+    e = [η − η_c (ψ wrapped); ∫∫(T − T_r)/m], ė = [η̇ − η̇_c; ∫(T − T_r)/m], ÿ_r = [η̈_c; T_r/m];
+    the measured ÿ = [Ė Ω + E Ω̇; T/m] (raw Ω̇, for ε) and, unless `rate_dot_0` is None, INTSMC's
+    ÿ0 = [Ė Ω + E Ω̇0; (T/m)0] (filtered)."""
+    roll, pitch = euler[0], euler[1]
+    euler_rate_matrix_and_derivative(roll, pitch, 0.0, 0.0, e_mat, e_dot_mat)
+    _matvec_add(e_mat, rate, None, eta_dot)
+    euler_rate_matrix_and_derivative(roll, pitch, eta_dot[0], eta_dot[1], e_mat, e_dot_mat)
+    _matvec_add(e_dot_mat, rate, None, drift)
+    e[0] = roll - eta_c[0]
+    e[1] = pitch - eta_c[1]
+    e[2] = wrap_pi(euler[2] - eta_c[2])
+    e[3] = thrust_error
+    for i in range(3):
+        e_dot[i] = eta_dot[i] - eta_c_dot[i]
+        y_r_ddot[i] = eta_c_ddot[i]
+    e_dot[3] = thrust_rate_error
+    y_r_ddot[3] = thrust_per_mass_ref
+    _matvec_add(e_mat, rate_dot_raw, drift, y_ddot_measured)
+    y_ddot_measured[3] = thrust_per_mass
+    if rate_dot_0 is not None:
+        _matvec_add(e_mat, rate_dot_0, drift, y_ddot_0)
+        y_ddot_0[3] = thrust_per_mass_0
+
+
 class RotationalLoop:
     def __init__(self, gains: SlidingModeGains, model: ControllerModel, incremental: bool, step_s: float) -> None:
         self.incremental = incremental
@@ -64,7 +102,7 @@ class RotationalLoop:
         self.f2_bar = np.zeros(4)
         self.y_ddot_0 = np.zeros(4)
         self.y_ddot_measured = np.zeros(4)
-        self.delta_u = np.zeros(4)
+        self.delta_u = self.out.delta_u if incremental else np.zeros(4)  # Δu of Eq. (14); 0 for NTSMC
         self.epsilon = np.zeros(4)
         self.eta_dot = np.zeros(3)
         # Channel 4 integrals: ∫(T − T_r)/m and ∫∫(T − T_r)/m.
@@ -79,47 +117,28 @@ class RotationalLoop:
 
     def step(self, est: Estimate, eta_c: np.ndarray, eta_c_dot: np.ndarray, eta_c_ddot: np.ndarray,
              thrust_per_mass_ref: float, terms: IncrementalTerms) -> np.ndarray:
-        roll, pitch, yaw = est.euler_rad
-        rate = est.rate_body_rad_s
-        # η̇ = E(η) Ω first needs E; its derivative needs η̇ (roll and pitch rates only).
-        euler_rate_matrix_and_derivative(roll, pitch, 0.0, 0.0, self._e_mat, self._e_dot)
-        np.matmul(self._e_mat, rate, out=self.eta_dot)
-        euler_rate_matrix_and_derivative(roll, pitch, self.eta_dot[0], self.eta_dot[1], self._e_mat, self._e_dot)
-
-        thrust_per_mass = -est.specific_force_body_m_s2[2]
+        thrust_per_mass = -float(est.specific_force_body_m_s2[2])
         if self._last_thrust_ref != self._last_thrust_ref:  # NaN: first step after engaging
             self._last_thrust_ref = thrust_per_mass_ref
         # The previous T_r held over the last step (zero-order hold), then the new error.
         self.thrust_rate_error += (thrust_per_mass - self._last_thrust_ref) * self.step_s
         self.thrust_error += self.thrust_rate_error * self.step_s
         self._last_thrust_ref = thrust_per_mass_ref
-
-        e = self.e
-        e[0] = roll - eta_c[0]
-        e[1] = pitch - eta_c[1]
-        e[2] = wrap_pi(yaw - eta_c[2])
-        e[3] = self.thrust_error
-        ed = self.e_dot
-        ed[0:3] = self.eta_dot - eta_c_dot
-        ed[3] = self.thrust_rate_error
-        self.y_r_ddot[0:3] = eta_c_ddot
-        self.y_r_ddot[3] = thrust_per_mass_ref
-
-        np.matmul(self._e_dot, rate, out=self.drift[0:3])
-        self.drift[3] = 0.0
-        # Measured ÿ = [Ė Ω + E Ω̇; T/m], unfiltered, for the residual perturbation ε.
-        self.y_ddot_measured[0:3] = self.drift[0:3] + self._e_mat @ terms.rate_dot_raw
-        self.y_ddot_measured[3] = thrust_per_mass
+        # E(η) lands inside G1 (a view); ÿ0 only for INTSMC.
+        inner_loop_signals(
+            est.euler_rad, est.rate_body_rad_s, terms.rate_dot_raw, terms.rate_dot_0 if self.incremental else None,
+            eta_c, eta_c_dot, eta_c_ddot, self.thrust_error, self.thrust_rate_error, thrust_per_mass_ref,
+            thrust_per_mass, terms.thrust_per_mass_0 if self.incremental else 0.0,
+            self._e_mat, self._e_dot, self.eta_dot, self.drift, self.e, self.e_dot, self.y_r_ddot,
+            self.y_ddot_measured, self.y_ddot_0,
+        )
         g2_bar = self.model.g2
         if self.incremental:
-            self.y_ddot_0[0:3] = self.drift[0:3] + self._e_mat @ terms.rate_dot_0
-            self.y_ddot_0[3] = terms.thrust_per_mass_0
-            self._law.compute(e, ed, self.y_r_ddot, self.y_ddot_0, terms.rotor_speed_sq_0,
+            self._law.compute(self.e, self.e_dot, self.y_r_ddot, self.y_ddot_0, terms.rotor_speed_sq_0,
                               g1=self.g1, g2_bar=g2_bar, out=self.out)
-            self.delta_u[:] = self.out.delta_u
         else:
-            self.model.f2_bar(rate, out=self.f2_bar)
-            self._law.compute(e, ed, self.y_r_ddot, g1=self.g1, g2_bar=g2_bar, f2_bar=self.f2_bar,
+            self.model.f2_bar(est.rate_body_rad_s, out=self.f2_bar)
+            self._law.compute(self.e, self.e_dot, self.y_r_ddot, g1=self.g1, g2_bar=g2_bar, f2_bar=self.f2_bar,
                               drift=self.drift, out=self.out)
-        self.epsilon[:] = self.y_ddot_measured - self.out.v_eq - self.out.v_s
+        residual_perturbation(self.y_ddot_measured, self.out.v_eq, self.out.v_s, out=self.epsilon)
         return self.out.u

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from fc.estimation.incremental import IncrementalTerms
-from fc.smc import INTSMC, NTSMC, INTSMCOutput, NTSMCOutput, SlidingModeGains
+from fc.smc import INTSMC, NTSMC, INTSMCOutput, NTSMCOutput, SlidingModeGains, residual_perturbation
 from fc.state import Estimate, Reference
 
 GRAVITY_NED_M_S2 = np.array([0.0, 0.0, 9.81])
@@ -25,7 +25,7 @@ class TranslationalLoop:
         self.out = INTSMCOutput.allocate(3) if incremental else NTSMCOutput.allocate(3)
         self.e = np.zeros(3)
         self.e_dot = np.zeros(3)
-        self.delta_u = np.zeros(3)
+        self.delta_u = self.out.delta_u if incremental else np.zeros(3)  # Δu of Eq. (14); 0 for NTSMC
         self.epsilon = np.zeros(3)  # residual perturbation ε = P̈ − (v_eq + v_s), Eq. (8)/(15)
         self.u_tr = self.out.u
 
@@ -36,8 +36,7 @@ class TranslationalLoop:
             self._law.compute(
                 self.e, self.e_dot, ref.accel_ned_m_s2, terms.accel_ned_0, terms.thrust_vector_0, out=self.out
             )
-            self.delta_u[:] = self.out.delta_u
         else:
             self._law.compute(self.e, self.e_dot, ref.accel_ned_m_s2, f2_bar=GRAVITY_NED_M_S2, out=self.out)
-        self.epsilon[:] = est.accel_ned_m_s2 - self.out.v_eq - self.out.v_s
+        residual_perturbation(est.accel_ned_m_s2, self.out.v_eq, self.out.v_s, out=self.epsilon)
         return self.out.u

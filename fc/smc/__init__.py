@@ -8,6 +8,10 @@ Nothing here knows about quadrotors. Where each equation lives:
     Eq. (13)–(14)      → `intsmc`         (incremental, sensor-based INTSMC)
     Lemma 2, Theorem 1 → `bounds`
     gains and checks   → `gains`
+    (G1 Ḡ2)⁻¹          → `effectiveness` (LU solve)
+
+The per-step laws are numba kernels (`intsmc_kernel`, `ntsmc_kernel`, built from the equations'
+`*_kernel` functions, see `fc.jit`); the public functions apply the same kernels to arrays.
 """
 
 from fc.smc.bounds import (

@@ -20,13 +20,32 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from fc.smc.effectiveness import solve_effectiveness
+from fc.jit import jit
+from fc.smc.effectiveness import solve_effectiveness_kernel
 from fc.smc.gains import SlidingModeGains
-from fc.smc.reaching import reaching_law
-from fc.smc.surface import sliding_variable
-from fc.smc.virtual_control import equivalent_virtual_control
+from fc.smc.virtual_control import virtual_control_kernel
 
 FloatArray = npt.NDArray[np.float64]
+
+
+@jit
+def intsmc_kernel(
+    e, e_dot, y_r_ddot, y_ddot_0, u_0, g1, g2_bar,
+    lambda_, gamma, inv_gamma_lambda, two_minus_gamma, k1, k2, rho,
+    u, delta_u, s, v_eq, v_s, rhs, work,
+):  # see INTSMC.compute
+    """One evaluation of Eq. (14) (what `INTSMC.compute` runs)."""
+    # Eq. (3), Eq. (13) and the reaching law: rhs = v_eq + v_s.
+    virtual_control_kernel(e, e_dot, y_r_ddot, lambda_, gamma, inv_gamma_lambda, two_minus_gamma, k1, k2, rho,
+                           s, v_eq, v_s, rhs)
+    if y_ddot_0.size != rhs.size or u_0.size != rhs.size or u.size != rhs.size:
+        raise ValueError("y_ddot_0, u_0 and u must have one entry per channel")
+    # Eq. (14): only the acceleration still missing relative to the last sample is inverted.
+    for i in range(rhs.size):
+        rhs[i] -= y_ddot_0[i]
+    solve_effectiveness_kernel(g1, g2_bar, rhs, delta_u, work)
+    for i in range(u.size):
+        u[i] = u_0[i] + delta_u[i]
 
 
 class INTSMCOutput(NamedTuple):
@@ -54,6 +73,8 @@ class INTSMC:
     def __init__(self, gains: SlidingModeGains) -> None:
         self.gains = gains
         n_channels = gains.n_channels
+        self._gain_arrays = (gains.lambda_, gains.gamma, gains.inv_gamma_lambda, gains.two_minus_gamma,
+                             gains.k1, gains.k2, gains.rho)
         self._rhs = np.empty(n_channels)
         self._effectiveness = np.empty((n_channels, n_channels))
 
@@ -73,16 +94,10 @@ class INTSMC:
 
         g1, g2_bar: G1 and Ḡ2 evaluated at t − Δt (n × n, `None` = identity). `out`: a
         preallocated record (see `INTSMCOutput.allocate`) that is filled and returned; otherwise
-        a new one is returned. Output arrays must not alias inputs.
+        a new one is returned. Vectors are 1-D float arrays of length n. Output arrays must not
+        alias inputs.
         """
-        gains = self.gains
-        result = INTSMCOutput.allocate(gains.n_channels) if out is None else out
-        sliding_variable(e, e_dot, gains, out=result.s)  # Eq. (3)
-        equivalent_virtual_control(y_r_ddot, e_dot, gains, out=result.v_eq)  # Eq. (13)
-        reaching_law(result.s, gains, out=result.v_s)
-        # Eq. (14): only the acceleration still missing relative to the last sample is inverted.
-        rhs = np.add(result.v_eq, result.v_s, out=self._rhs)
-        rhs -= y_ddot_0
-        solve_effectiveness(g1, g2_bar, rhs, out=result.delta_u, work=self._effectiveness)
-        np.add(u_0, result.delta_u, out=result.u)
+        result = INTSMCOutput.allocate(self.gains.n_channels) if out is None else out
+        intsmc_kernel(e, e_dot, y_r_ddot, y_ddot_0, u_0, g1, g2_bar, *self._gain_arrays,
+                      result.u, result.delta_u, result.s, result.v_eq, result.v_s, self._rhs, self._effectiveness)
         return result

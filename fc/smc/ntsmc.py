@@ -19,13 +19,46 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from fc.smc.effectiveness import solve_effectiveness
+from fc.jit import jit
+from fc.smc.effectiveness import solve_effectiveness_kernel
 from fc.smc.gains import SlidingModeGains
-from fc.smc.reaching import reaching_law
-from fc.smc.surface import sliding_variable
-from fc.smc.virtual_control import equivalent_virtual_control
+from fc.smc.virtual_control import virtual_control_kernel
 
 FloatArray = npt.NDArray[np.float64]
+
+
+@jit
+def ntsmc_kernel(
+    e, e_dot, y_r_ddot, g1, g2_bar, f2_bar, drift,
+    lambda_, gamma, inv_gamma_lambda, two_minus_gamma, k1, k2, rho,
+    u, s, v_eq, v_s, rhs, g1_f2_bar, work,
+):  # see NTSMC.compute
+    """One evaluation of Eq. (7) (what `NTSMC.compute` runs)."""
+    # Eq. (3), Eq. (6) and the reaching law: rhs = v_eq + v_s.
+    virtual_control_kernel(e, e_dot, y_r_ddot, lambda_, gamma, inv_gamma_lambda, two_minus_gamma, k1, k2, rho,
+                           s, v_eq, v_s, rhs)
+    n = rhs.size
+    # Eq. (7): cancel the modelled drift and dynamics, then invert the modelled effectiveness.
+    if drift is not None:
+        if drift.size != n:
+            raise ValueError("drift must have one entry per channel")
+        for i in range(n):
+            rhs[i] -= drift[i]
+    if f2_bar is not None:
+        if f2_bar.size != n:
+            raise ValueError("f2_bar must have one entry per channel")
+        if g1 is None:
+            for i in range(n):
+                rhs[i] -= f2_bar[i]
+        else:
+            for i in range(n):  # G1 f̄2
+                total = 0.0
+                for j in range(n):
+                    total += g1[i, j] * f2_bar[j]
+                g1_f2_bar[i] = total
+            for i in range(n):
+                rhs[i] -= g1_f2_bar[i]
+    solve_effectiveness_kernel(g1, g2_bar, rhs, u, work)
 
 
 class NTSMCOutput(NamedTuple):
@@ -51,6 +84,8 @@ class NTSMC:
     def __init__(self, gains: SlidingModeGains) -> None:
         self.gains = gains
         n_channels = gains.n_channels
+        self._gain_arrays = (gains.lambda_, gains.gamma, gains.inv_gamma_lambda, gains.two_minus_gamma,
+                             gains.k1, gains.k2, gains.rho)
         self._rhs = np.empty(n_channels)
         self._g1_f2_bar = np.empty(n_channels)
         self._effectiveness = np.empty((n_channels, n_channels))
@@ -71,18 +106,10 @@ class NTSMC:
 
         g1, g2_bar: n × n, `None` = identity. f2_bar, drift (= (∂(G1x2)/∂x1) G1 x2): n-vectors,
         `None` = zero. `out`: a preallocated record (see `NTSMCOutput.allocate`) that is filled
-        and returned; otherwise a new one is returned. Output arrays must not alias inputs.
+        and returned; otherwise a new one is returned. Vectors are 1-D float arrays of length n.
+        Output arrays must not alias inputs.
         """
-        gains = self.gains
-        result = NTSMCOutput.allocate(gains.n_channels) if out is None else out
-        sliding_variable(e, e_dot, gains, out=result.s)  # Eq. (3)
-        equivalent_virtual_control(y_r_ddot, e_dot, gains, out=result.v_eq)  # Eq. (6)
-        reaching_law(result.s, gains, out=result.v_s)
-        # Eq. (7): cancel the modelled drift and dynamics, then invert the modelled effectiveness.
-        rhs = np.add(result.v_eq, result.v_s, out=self._rhs)
-        if drift is not None:
-            rhs -= drift
-        if f2_bar is not None:
-            rhs -= f2_bar if g1 is None else np.matmul(g1, f2_bar, out=self._g1_f2_bar)
-        solve_effectiveness(g1, g2_bar, rhs, out=result.u, work=self._effectiveness)
+        result = NTSMCOutput.allocate(self.gains.n_channels) if out is None else out
+        ntsmc_kernel(e, e_dot, y_r_ddot, g1, g2_bar, f2_bar, drift, *self._gain_arrays,
+                     result.u, result.s, result.v_eq, result.v_s, self._rhs, self._g1_f2_bar, self._effectiveness)
         return result

@@ -5,10 +5,17 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from fc.jit import jit
 from fc.smc.gains import SlidingModeGains
-from fc.smc.surface import sig
+from fc.smc.surface import as_kernel_argument, fill, sig_kernel
 
 FloatArray = npt.NDArray[np.float64]
+
+
+@jit
+def reaching_law_kernel(s, k1, k2, rho):  # floats or arrays
+    """v_s = −K1 s − K2 sig(s)^ρ."""
+    return -(k2 * sig_kernel(s, rho) + k1 * s)
 
 
 def reaching_law(s: npt.ArrayLike, gains: SlidingModeGains, out: FloatArray | None = None) -> FloatArray:
@@ -17,7 +24,4 @@ def reaching_law(s: npt.ArrayLike, gains: SlidingModeGains, out: FloatArray | No
     Continuous and exactly 0 at s = 0 with no warning. ρ = 0 would be the discontinuous law that
     chatters, ρ = 1 the linear one that only converges asymptotically (§2.1). `out` must not be s.
     """
-    v_s = sig(s, gains.rho, out=out)
-    v_s *= gains.k2
-    v_s += gains.k1 * np.asarray(s)
-    return np.negative(v_s, out=v_s)
+    return fill(reaching_law_kernel(as_kernel_argument(s), gains.k1, gains.k2, gains.rho), out)

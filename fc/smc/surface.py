@@ -7,8 +7,12 @@ Numerics: `sig(x, a)` for a > 0 is exactly 0 at x = ±0 with no floating-point w
 0.0 ** a = 0 for a > 0 and no negative power is ever formed. NaN propagates (NaN ** a = NaN and
 copysign keeps the NaN), so a NaN input never turns into a finite output.
 
-`out` arguments, where offered, let the 500 Hz laws write into preallocated arrays; an `out`
-array must not be one of the inputs.
+`out` arguments, where offered, let callers write into preallocated arrays; an `out` array must
+not be one of the inputs.
+
+Each equation the 500 Hz laws evaluate is one numba function (`*_kernel`, see `fc.jit`) that
+takes floats (one channel, as the laws' kernels call it) or arrays (broadcasting, as the public
+functions call it for whole trajectories): the same source for both.
 """
 
 from __future__ import annotations
@@ -16,29 +20,48 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from fc.jit import jit
 from fc.smc.gains import SlidingModeGains
 
 FloatArray = npt.NDArray[np.float64]
 
 
-def sig(x: npt.ArrayLike, exponent: npt.ArrayLike, out: FloatArray | None = None) -> FloatArray:
-    """sig(x)^a = |x|^a · sign(x), element-wise (paper, below Eq. (3)); requires a > 0.
+@jit
+def sig_kernel(x, exponent):  # floats or arrays
+    """sig(x)^a = copysign(|x|^a, x): equal to |x|^a sign(x) for every x (both ±0 at x = ±0)."""
+    return np.copysign(np.abs(x) ** exponent, x)
 
-    Written as copysign(|x|^a, x): equal to |x|^a sign(x) for every x (both are ±0 at x = ±0)
-    and one ufunc cheaper.
-    """
-    magnitude = np.power(np.abs(x, out=out), exponent, out=out)
-    return np.copysign(magnitude, x, out=out)
+
+@jit
+def sliding_variable_kernel(e, e_dot, lambda_, gamma):  # floats or arrays
+    """Eq. (3): s = e + Λ sig(ė)^γ."""
+    return e + lambda_ * sig_kernel(e_dot, gamma)
+
+
+def as_kernel_argument(x: npt.ArrayLike) -> float | FloatArray:
+    """A float64 array for the `*_kernel` functions, or a float for a 0-d input."""
+    array = np.asarray(x, dtype=np.float64)
+    return float(array) if array.ndim == 0 else array
+
+
+def fill(result: float | FloatArray, out: FloatArray | None) -> FloatArray:
+    """`result` as an array, written into `out` if one is given."""
+    if out is None:
+        return result if isinstance(result, np.ndarray) else np.float64(result)
+    out[...] = result
+    return out
+
+
+def sig(x: npt.ArrayLike, exponent: npt.ArrayLike, out: FloatArray | None = None) -> FloatArray:
+    """sig(x)^a = |x|^a · sign(x), element-wise (paper, below Eq. (3)); requires a > 0."""
+    return fill(sig_kernel(as_kernel_argument(x), as_kernel_argument(exponent)), out)
 
 
 def sliding_variable(
     e: npt.ArrayLike, e_dot: npt.ArrayLike, gains: SlidingModeGains, out: FloatArray | None = None
 ) -> FloatArray:
     """Eq. (3): s = e + Λ sig(ė)^γ, with e = y − y_r and ė = ẏ − ẏ_r."""
-    s = sig(e_dot, gains.gamma, out=out)
-    s *= gains.lambda_
-    s += e
-    return s
+    return fill(sliding_variable_kernel(as_kernel_argument(e), as_kernel_argument(e_dot), gains.lambda_, gains.gamma), out)
 
 
 def surface_gain(e_dot: npt.ArrayLike, lambda_: npt.ArrayLike, gamma: npt.ArrayLike) -> FloatArray:

@@ -462,8 +462,11 @@ class Commander:
         wh = self._cfg.hover_rotor_speed_rad_s
         if not (math.isfinite(wh) and wh > 0.0):
             return None
-        w = np.asarray(estimate.rotor_speed_rad_s, dtype=float)
-        return float(np.mean(w * w)) / (wh * wh)
+        w = np.asarray(estimate.rotor_speed_rad_s, dtype=float).tolist()
+        mean_sq = 0.0
+        for x in w:  # np.mean(w * w), summed in the same order, without the numpy calls
+            mean_sq += x * x
+        return mean_sq / len(w) / (wh * wh)
 
     def _offboard_fresh(self, now_us: int) -> bool:
         age = self._timeline.age_us(now_us)

@@ -20,6 +20,10 @@ Two generators:
 Both optionally wrap one coordinate (heading): the internal state is unwrapped (continuous), the
 errors are taken the shortest way round, and outputs are wrapped to [−π, π).
 
+Both keep their per-axis state in one small float array and step it in numba kernels
+(`smooth_target_step`, `follower_set_setpoint`, `follower_output`; see `fc.jit`), one call each
+per control step.
+
 Time is always the FC's clock in µs (simulated time in lockstep); nothing here reads a clock.
 """
 
@@ -31,9 +35,10 @@ from typing import Sequence
 
 import numpy as np
 
+from fc.jit import jit
+from fc.jit import wrap_pi as _wrap_pi  # compiled, for the kernel below
 from sitl_common.rotations import wrap_pi
 
-_TWO_PI = 2.0 * math.pi
 # Share of the jerk loop's initial rate Ka·A the braking curves count on (the loop's rate decays
 # as a approaches a_cmd; 0.5 removed all overshoot in a randomised sweep of limits and steps).
 _JERK_LOOP_SHARE = 0.5
@@ -68,6 +73,7 @@ class SmoothingConfig:
         return kp, kv, ka
 
 
+@jit
 def braking_speed_m_s(distance_m: float, accel_m_s2: float, jerk_m_s3: float) -> float:
     """Largest speed from which a jerk-limited stop (|a| ≤ A, |j| ≤ J, starting at a = 0) ends
     within ``distance_m``. Inverse of d(v) = v²/(2A) + vA/(2J) (trapezoidal acceleration, when
@@ -108,19 +114,25 @@ class SmoothTarget:
     """
 
     def __init__(self, n_axes: int, config: SmoothingConfig = SmoothingConfig(), wrap: bool = False):
+        _prepare_kernels()
         self._n = n_axes
         self._kp, self._kv, self._ka = config.gains()
         self._margin = config.brake_margin
         self._wrap = wrap
-        self._p = [0.0] * n_axes  # unwrapped when wrap=True
-        self._v = [0.0] * n_axes
-        self._a = [0.0] * n_axes
-        self._target_p = [math.nan] * n_axes  # NaN → velocity target on that axis
-        self._target_v = [0.0] * n_axes
-        self._v_lo = [-1.0] * n_axes
-        self._v_hi = [1.0] * n_axes
-        self._a_max = [1.0] * n_axes
-        self._j_max = [1.0] * n_axes
+        # Per-axis state and settings, one row each (the layout `smooth_target_step` reads); the
+        # attributes below are views of the rows (assign into them, never rebind them).
+        self._axes = np.zeros((_SMOOTH_ROWS, n_axes))
+        self._p = self._axes[_P]  # unwrapped when wrap=True
+        self._v = self._axes[_V]
+        self._a = self._axes[_A]
+        self._target_p = self._axes[_TARGET_P]  # NaN → velocity target on that axis
+        self._target_v = self._axes[_TARGET_V]
+        self._v_lo = self._axes[_V_LO]
+        self._v_hi = self._axes[_V_HI]
+        self._a_max = self._axes[_A_MAX]
+        self._j_max = self._axes[_J_MAX]
+        self._target_p[:] = math.nan
+        self._v_lo[:], self._v_hi[:], self._a_max[:], self._j_max[:] = -1.0, 1.0, 1.0, 1.0
 
     # ------------------------------------------------------------------ configuration
     def set_limits(
@@ -140,13 +152,13 @@ class SmoothTarget:
         for i in range(self._n):
             if not (hi[i] >= 0.0 >= lo[i] and a[i] > 0.0 and j[i] > 0.0):
                 raise ValueError(f"invalid limits on axis {i}: v [{lo[i]}, {hi[i]}], a {a[i]}, j {j[i]}")
-        self._v_hi, self._v_lo, self._a_max, self._j_max = hi, lo, a, j
+        self._v_hi[:], self._v_lo[:], self._a_max[:], self._j_max[:] = hi, lo, a, j
 
     def reset(self, p: Sequence[float], v: Sequence[float], a: Sequence[float]) -> None:
         """Start from an arbitrary state (the previous mode's reference) — continuity."""
-        self._p = [float(x) for x in p]
-        self._v = [float(x) for x in v]
-        self._a = [float(x) for x in a]
+        self._p[:] = [float(x) for x in p]
+        self._v[:] = [float(x) for x in v]
+        self._a[:] = [float(x) for x in a]
 
     def set_position_target(self, p: Sequence[float]) -> None:
         """Position target; a NaN component turns that axis into a velocity target of 0 (brake)."""
@@ -169,23 +181,22 @@ class SmoothTarget:
     @property
     def position(self) -> list[float]:
         """Position (wrapped to [−π, π) for a wrapping generator)."""
-        return [wrap_pi(x) for x in self._p] if self._wrap else list(self._p)
+        return [wrap_pi(x) for x in self._p.tolist()] if self._wrap else self._p.tolist()
 
     @property
     def velocity(self) -> list[float]:
-        return list(self._v)
+        return self._v.tolist()
 
     @property
     def acceleration(self) -> list[float]:
-        return list(self._a)
+        return self._a.tolist()
 
     def settled(self, position_tol: float, speed_tol: float) -> bool:
         """Every position axis within ``position_tol`` of its target and |v| below ``speed_tol``."""
-        for i in range(self._n):
-            t = self._target_p[i]
-            if math.isfinite(t) and abs(self._error(t, self._p[i])) > position_tol:
+        for t, p, v in zip(self._target_p.tolist(), self._p.tolist(), self._v.tolist()):
+            if math.isfinite(t) and abs(self._error(t, p)) > position_tol:
                 return False
-            if abs(self._v[i]) > speed_tol:
+            if abs(v) > speed_tol:
                 return False
         return True
 
@@ -193,44 +204,7 @@ class SmoothTarget:
     def step(self, dt_s: float) -> None:
         if dt_s <= 0.0:
             return
-        kp, kv, ka, m = self._kp, self._kv, self._ka, self._margin
-        for i in range(self._n):
-            p, v, a = self._p[i], self._v[i], self._a[i]
-            A, J = self._a_max[i], self._j_max[i]
-            # jerk the braking curves may count on: the limit, scaled by the margin, and never
-            # more than the jerk loop delivers (Ka·|a_cmd − a| shrinks as a nears a_cmd)
-            jb = m * min(J, _JERK_LOOP_SHARE * ka * A)
-            t = self._target_p[i]
-            if math.isfinite(t):
-                e = self._error(t, p)
-                # distance still covered while a is jerked back to zero: the braking curve must
-                # start from the state *after* that ramp, or a reference that is still
-                # accelerating toward the target brakes too late and overshoots
-                t_r = abs(a) / jb
-                e_r = e - (v * t_r + 0.5 * a * t_r * t_r - math.copysign(jb, a) * t_r**3 / 6.0)
-                if e_r * e <= 0.0:
-                    e_r = 0.0
-                v_brake = braking_speed_m_s(abs(e_r), m * A, jb)
-                v_cmd = math.copysign(min(kp * abs(e), v_brake), e)
-            else:
-                v_cmd = self._target_v[i]
-            v_cmd = min(max(v_cmd, self._v_lo[i]), self._v_hi[i])
-            ev = v_cmd - v
-            a_cmd = math.copysign(min(kv * abs(ev), math.sqrt(2.0 * jb * abs(ev))), ev)
-            a_cmd = min(max(a_cmd, -A), A)
-            j = min(max(ka * (a_cmd - a), -J), J)
-            # keep |a| ≤ A at the end of the step (the loop above only aims at it)
-            j = min(max(j, (-A - a) / dt_s), (A - a) / dt_s)
-            dt2 = dt_s * dt_s
-            self._p[i] = p + v * dt_s + 0.5 * a * dt2 + j * dt2 * dt_s / 6.0
-            self._v[i] = v + a * dt_s + 0.5 * j * dt2
-            self._a[i] = min(max(a + j * dt_s, -A), A)
-        if self._wrap:
-            # keep the unwrapped state bounded without changing the angle (a 2π shift of p is
-            # invisible in the wrapped output and in v, a)
-            for i in range(self._n):
-                if abs(self._p[i]) > 8.0 * math.pi:
-                    self._p[i] = wrap_pi(self._p[i])
+        smooth_target_step(self._axes, self._kp, self._kv, self._ka, self._margin, self._wrap, dt_s)
 
     # ------------------------------------------------------------------ helpers
     def _error(self, target: float, p: float) -> float:
@@ -243,6 +217,177 @@ class SmoothTarget:
         if len(out) != self._n:
             raise ValueError(f"expected {self._n} values, got {len(out)}")
         return out
+
+
+# Rows of a SmoothTarget's per-axis array: state, targets, limits.
+_P, _V, _A, _TARGET_P, _TARGET_V, _V_LO, _V_HI, _A_MAX, _J_MAX = range(9)
+_SMOOTH_ROWS = 9
+
+
+@jit
+def smooth_target_step(axes, kp, kv, ka, m, wrap, dt_s):  # see SmoothTarget
+    """One step of `SmoothTarget` (its docstring gives the law), every axis, state in place."""
+    for i in range(axes.shape[1]):
+        p, v, a = axes[_P, i], axes[_V, i], axes[_A, i]
+        t = axes[_TARGET_P, i]
+        if p == t and v == 0.0 and a == 0.0:
+            # At rest on a position target: below, e = 0 gives v_cmd = a_cmd = j = 0, so the
+            # update is exactly this.
+            axes[_P, i], axes[_V, i], axes[_A, i] = p + 0.0, 0.0, 0.0
+            continue
+        A, J = axes[_A_MAX, i], axes[_J_MAX, i]
+        # jerk the braking curves may count on: the limit, scaled by the margin, and never
+        # more than the jerk loop delivers (Ka·|a_cmd − a| shrinks as a nears a_cmd)
+        jb = m * min(J, _JERK_LOOP_SHARE * ka * A)
+        if math.isfinite(t):
+            e = _wrap_pi(t - p) if wrap else t - p
+            # distance still covered while a is jerked back to zero: the braking curve must
+            # start from the state *after* that ramp, or a reference that is still
+            # accelerating toward the target brakes too late and overshoots
+            t_r = abs(a) / jb
+            # (** 3.0, not ** 3: numba turns an integer power into multiplications, which round
+            # differently from Python's pow)
+            e_r = e - (v * t_r + 0.5 * a * t_r * t_r - math.copysign(jb, a) * t_r**3.0 / 6.0)
+            if e_r * e <= 0.0:
+                e_r = 0.0
+            v_brake = braking_speed_m_s(abs(e_r), m * A, jb)
+            v_cmd = math.copysign(min(kp * abs(e), v_brake), e)
+        else:
+            v_cmd = axes[_TARGET_V, i]
+        v_cmd = min(max(v_cmd, axes[_V_LO, i]), axes[_V_HI, i])
+        ev = v_cmd - v
+        a_cmd = math.copysign(min(kv * abs(ev), math.sqrt(2.0 * jb * abs(ev))), ev)
+        a_cmd = min(max(a_cmd, -A), A)
+        j = min(max(ka * (a_cmd - a), -J), J)
+        # keep |a| ≤ A at the end of the step (the loop above only aims at it)
+        j = min(max(j, (-A - a) / dt_s), (A - a) / dt_s)
+        dt2 = dt_s * dt_s
+        axes[_P, i] = p + v * dt_s + 0.5 * a * dt2 + j * dt2 * dt_s / 6.0
+        axes[_V, i] = v + a * dt_s + 0.5 * j * dt2
+        axes[_A, i] = min(max(a + j * dt_s, -A), A)
+    if wrap:
+        # keep the unwrapped state bounded without changing the angle (a 2π shift of p is
+        # invisible in the wrapped output and in v, a)
+        for i in range(axes.shape[1]):
+            if abs(axes[_P, i]) > 8.0 * math.pi:
+                axes[_P, i] = _wrap_pi(axes[_P, i])
+
+
+# Rows of a FullStateFollower's per-axis array: the setpoint, the jerk estimate and its limit,
+# the state to blend from before the first setpoint.
+_SP_P, _SP_V, _SP_A, _JERK, _JERK_MAX, _BASE_P, _BASE_V, _BASE_A = range(8)
+_FOLLOWER_ROWS = 8
+
+
+@jit
+def _extrapolate(state, tau, out):
+    """out ← s(τ) = (p + v τ + a τ²/2 + j τ³/6, v + a τ + j τ²/2, a + j τ) of the setpoint."""
+    # (** 3.0: see smooth_target_step)
+    tau3 = tau**3.0
+    for i in range(state.shape[1]):
+        p, v, a, j = state[_SP_P, i], state[_SP_V, i], state[_SP_A, i], state[_JERK, i]
+        out[0, i] = p + v * tau + 0.5 * a * tau * tau + j * tau3 / 6.0
+        out[1, i] = v + a * tau + 0.5 * j * tau * tau
+        out[2, i] = a + j * tau
+
+
+@jit
+def _consistent(state, old, new, dt, wrap):
+    """Could the switch from the old to the new extrapolation have come from a jerk within
+    the limit since the last output, dt ago? (δa ≤ J dt, δv ≤ J dt²/2, δp ≤ J dt³/6 per axis.)"""
+    if dt <= 0.0:
+        return False
+    dt3 = dt**3.0
+    for i in range(state.shape[1]):
+        jmax = state[_JERK_MAX, i]
+        dp = old[0, i] - new[0, i]
+        if wrap:
+            dp = _wrap_pi(dp)
+        if not (abs(old[2, i] - new[2, i]) <= jmax * dt and abs(old[1, i] - new[1, i]) <= jmax * dt * dt / 2.0
+                and abs(dp) <= jmax * dt3 / 6.0):
+            return False
+    return True
+
+
+@jit
+def follower_set_setpoint(state, corr, kp, kv, ka, m, setpoint, had_setpoint, corr_dt, tau_old, tau_base, gap_s,
+                          tau_new, out_dt, blend, wrap, cur, old, new):
+    """`FullStateFollower.set_setpoint`'s arithmetic (times already in seconds): the reference now
+    (cur), the old and new extrapolations, the jerk estimate (gap_s > 0: from the setpoint
+    gap_s older, else zero), and the correction restarted from cur − new unless the switch is
+    consistent. `corr` is the correction SmoothTarget's array, `setpoint` rows p, v, a."""
+    n = state.shape[1]
+    if had_setpoint:
+        if corr_dt > 0.0:
+            smooth_target_step(corr, kp, kv, ka, m, False, corr_dt)
+        _extrapolate(state, tau_old, old)
+        for k in range(3):
+            for i in range(n):
+                cur[k, i] = old[k, i] + corr[_P + k, i]
+    else:
+        for i in range(n):
+            bp, bv, ba = state[_BASE_P, i], state[_BASE_V, i], state[_BASE_A, i]
+            cur[0, i] = bp + bv * tau_base + 0.5 * ba * tau_base * tau_base
+            cur[1, i] = bv + ba * tau_base
+            cur[2, i] = ba
+    for i in range(n):
+        if gap_s > 0.0:
+            jmax = state[_JERK_MAX, i]
+            state[_JERK, i] = min(max((setpoint[2, i] - state[_SP_A, i]) / gap_s, -jmax), jmax)
+        else:
+            state[_JERK, i] = 0.0
+        state[_SP_P, i], state[_SP_V, i], state[_SP_A, i] = setpoint[0, i], setpoint[1, i], setpoint[2, i]
+    if not blend:
+        for k in range(3):
+            for i in range(n):
+                corr[_P + k, i] = 0.0
+        return
+    _extrapolate(state, tau_new, new)
+    for k in range(3):
+        for i in range(n):
+            cur[k, i] -= new[k, i]  # now d = cur − new
+    if wrap:
+        for i in range(n):
+            cur[0, i] = _wrap_pi(cur[0, i])
+    if had_setpoint and _consistent(state, old, new, out_dt, wrap):
+        return  # a jerk-limited continuation: switch over directly, keep the running correction
+    for k in range(3):
+        for i in range(n):
+            corr[_P + k, i] = cur[k, i]
+
+
+@jit
+def follower_output(state, corr, kp, kv, ka, m, corr_dt, tau, wrap, out):
+    """`FullStateFollower.step`'s arithmetic: advance the correction by corr_dt (if > 0), then
+    out ← s(τ) + c (position wrapped when `wrap`)."""
+    if corr_dt > 0.0:
+        smooth_target_step(corr, kp, kv, ka, m, False, corr_dt)
+    _extrapolate(state, tau, out)
+    for k in range(3):
+        for i in range(state.shape[1]):
+            out[k, i] += corr[_P + k, i]
+    if wrap:
+        for i in range(state.shape[1]):
+            out[0, i] = _wrap_pi(out[0, i])
+
+
+_kernels_ready = False
+
+
+def _prepare_kernels() -> None:
+    """Load this module's kernels from numba's cache (or compile them) when the first generator
+    is built, not at a control step. Once per process."""
+    global _kernels_ready
+    if _kernels_ready:
+        return
+    _kernels_ready = True
+    axes = np.zeros((_SMOOTH_ROWS, 1))
+    axes[_V_LO], axes[_V_HI], axes[_A_MAX], axes[_J_MAX] = -1.0, 1.0, 1.0, 1.0
+    smooth_target_step(axes, 1.0, 1.0, 1.0, 0.8, False, 0.002)
+    state, work = np.zeros((_FOLLOWER_ROWS, 1)), np.zeros((4, 3, 1))
+    follower_set_setpoint(state, axes, 1.0, 1.0, 1.0, 0.8, work[3], True, 0.002, 0.0, 0.0, 0.002, 0.0, 0.002,
+                          True, False, work[0], work[1], work[2])
+    follower_output(state, axes, 1.0, 1.0, 1.0, 0.8, 0.002, 0.0, False, work[0])
 
 
 class FullStateFollower:
@@ -281,21 +426,22 @@ class FullStateFollower:
 
     def __init__(self, n_axes: int, config: SmoothingConfig = SmoothingConfig(), wrap: bool = False,
                  max_jerk_gap_s: float = 0.5):
+        _prepare_kernels()
         self._n = n_axes
         self._wrap = wrap
         self._max_jerk_gap_us = int(max_jerk_gap_s * 1e6)
-        self._jerk_max = np.ones(n_axes)
-        self._jerk = np.zeros(n_axes)  # estimated trajectory jerk
+        self._state = np.zeros((_FOLLOWER_ROWS, n_axes))  # rows _SP_P … _BASE_A (see above)
+        self._state[_JERK_MAX] = 1.0
         self._corr = SmoothTarget(n_axes, config)
         self._corr.set_position_target([0.0] * n_axes)
         self._corr.set_limits(1.0, 1.0, 1.0)
-        self._sp = np.zeros((3, n_axes))  # p, v, a of the setpoint
         self._sp_time_us = 0
         self._corr_time_us = 0
         self._out_time_us = 0
         self._has_setpoint = False
-        self._base = np.zeros((3, n_axes))  # state to blend from before the first setpoint
         self._base_time_us = 0
+        self._work = np.zeros((4, 3, n_axes))  # cur, old, new, the incoming setpoint (p, v, a rows each)
+        self._out = np.zeros((3, n_axes))
 
     @property
     def has_setpoint(self) -> bool:
@@ -306,14 +452,14 @@ class FullStateFollower:
         """Limits of the correction (not of the streamed trajectory, which is followed as sent);
         the jerk limit also bounds the estimated trajectory jerk."""
         self._corr.set_limits(speed_max, accel_max, jerk_max)
-        self._jerk_max = np.broadcast_to(np.asarray(jerk_max, dtype=float), (self._n,)).copy()
+        self._state[_JERK_MAX] = np.broadcast_to(np.asarray(jerk_max, dtype=float), (self._n,))
 
     def reset(self, p: Sequence[float], v: Sequence[float], a: Sequence[float], time_us: int) -> None:
         """Forget the setpoint; the next one blends from this state (extrapolated to its time)."""
-        self._base[0], self._base[1], self._base[2] = p, v, a
+        self._state[_BASE_P], self._state[_BASE_V], self._state[_BASE_A] = p, v, a
         self._base_time_us = time_us
         self._has_setpoint = False
-        self._jerk[:] = 0.0
+        self._state[_JERK] = 0.0
 
     def set_setpoint(
         self,
@@ -325,69 +471,33 @@ class FullStateFollower:
         blend: bool = True,
     ) -> None:
         """Adopt a setpoint valid at ``setpoint_time_us``, switching over at ``now_us``."""
+        setpoint = self._work[3]
+        setpoint[0], setpoint[1], setpoint[2] = p, v, a
         had_setpoint = self._has_setpoint
-        if had_setpoint:
-            cur = np.array(self._raw(now_us))
-            old = np.array(self._extrapolate(now_us))
-        else:
-            tau = (now_us - self._base_time_us) * 1e-6
-            b = self._base
-            cur = np.array([b[0] + b[1] * tau + 0.5 * b[2] * tau * tau, b[1] + b[2] * tau, b[2]])
         gap_us = setpoint_time_us - self._sp_time_us
-        if had_setpoint and 0 < gap_us <= self._max_jerk_gap_us:
-            j = (np.asarray(a, dtype=float) - self._sp[2]) / (gap_us * 1e-6)
-            self._jerk = np.clip(j, -self._jerk_max, self._jerk_max)
-        else:
-            self._jerk = np.zeros(self._n)
-        self._sp[0], self._sp[1], self._sp[2] = p, v, a
+        jerk_gap_s = gap_us * 1e-6 if had_setpoint and 0 < gap_us <= self._max_jerk_gap_us else 0.0
+        corr_dt_s = (now_us - self._corr_time_us) * 1e-6 if had_setpoint and now_us > self._corr_time_us else 0.0
+        c = self._corr
+        follower_set_setpoint(
+            self._state, c._axes, c._kp, c._kv, c._ka, c._margin, setpoint, had_setpoint, corr_dt_s,
+            (now_us - self._sp_time_us) * 1e-6, (now_us - self._base_time_us) * 1e-6, jerk_gap_s,
+            (now_us - setpoint_time_us) * 1e-6, (now_us - self._out_time_us) * 1e-6, blend, self._wrap,
+            self._work[0], self._work[1], self._work[2],
+        )
         self._sp_time_us = setpoint_time_us
         self._has_setpoint = True
         self._corr_time_us = now_us
-        if not blend:
-            self._corr.reset([0.0] * self._n, [0.0] * self._n, [0.0] * self._n)
-            return
-        new = np.array(self._extrapolate(now_us))
-        d = cur - new
-        if self._wrap:
-            d[0] = (d[0] + math.pi) % _TWO_PI - math.pi
-        if had_setpoint and self._consistent(old - new, now_us):
-            return  # a jerk-limited continuation: switch over directly, keep the running correction
-        self._corr.reset(d[0], d[1], d[2])
 
     def step(self, now_us: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(p, v, a) at ``now_us`` (advances the correction; time must not go backwards)."""
-        p, v, a = self._raw(now_us)
-        self._out_time_us = now_us
-        if self._wrap:
-            p = (p + math.pi) % _TWO_PI - math.pi
-        return p, v, a
-
-    def _consistent(self, mismatch: np.ndarray, now_us: int) -> bool:
-        """Could the switch from the old to the new extrapolation have come from a jerk within
-        the limit since the last output? (δa ≤ J dt, δv ≤ J dt²/2, δp ≤ J dt³/6 per axis.)"""
-        dt = (now_us - self._out_time_us) * 1e-6
-        if dt <= 0.0:
-            return False
-        dp, dv, da = np.abs(mismatch)
-        if self._wrap:
-            dp = np.abs((mismatch[0] + math.pi) % _TWO_PI - math.pi)
-        J = self._jerk_max
-        return bool(np.all(da <= J * dt) and np.all(dv <= J * dt * dt / 2.0) and np.all(dp <= J * dt**3 / 6.0))
-
-    def _raw(self, now_us: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if not self._has_setpoint:
             raise RuntimeError("FullStateFollower has no setpoint")
+        corr_dt_s = 0.0
         if now_us > self._corr_time_us:
-            self._corr.step((now_us - self._corr_time_us) * 1e-6)
+            corr_dt_s = (now_us - self._corr_time_us) * 1e-6
             self._corr_time_us = now_us
-        sp, sv, sa = self._extrapolate(now_us)
         c = self._corr
-        return sp + np.array(c._p), sv + np.array(c._v), sa + np.array(c._a)
-
-    def _extrapolate(self, now_us: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        tau = (now_us - self._sp_time_us) * 1e-6
-        p, v, a = self._sp
-        j = self._jerk
-        return (p + v * tau + 0.5 * a * tau * tau + j * tau**3 / 6.0,
-                v + a * tau + 0.5 * j * tau * tau,
-                a + j * tau)
+        follower_output(self._state, c._axes, c._kp, c._kv, c._ka, c._margin, corr_dt_s,
+                        (now_us - self._sp_time_us) * 1e-6, self._wrap, self._out)
+        self._out_time_us = now_us
+        return self._out[0].copy(), self._out[1].copy(), self._out[2].copy()
