@@ -7,10 +7,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from fc.estimation.estimator import Estimator
+from sitl_common.fast_codec import FastMessage
 from sitl_common.mavlink_io import UdpEndpoint, make_codec, mavlink, parse_datagram
 from sitl_common.sim_protocol import ARMED_MODE_FLAG, HIL_MODE_FLAG, LOCKSTEP_FLAG, rad_s_from_rpm
 
 _ZEROS16 = [0.0] * 16
+_ACTUATORS = FastMessage(mavlink.MAVLink_hil_actuator_controls_message)
+assert _ACTUATORS.wire_fields == ("time_usec", "flags", "controls", "mode")
 
 
 @dataclass
@@ -81,8 +84,8 @@ class PlantLink:
 
     def answer(self, time_us: int, controls: list[float], armed: bool) -> None:
         mode = HIL_MODE_FLAG | (ARMED_MODE_FLAG if armed else 0)
-        msg = mavlink.MAVLink_hil_actuator_controls_message(time_us, controls + _ZEROS16[len(controls):], mode, LOCKSTEP_FLAG)
-        self._last_answer = msg.pack(self.codec)
+        # Wire order time_usec, flags, controls[16], mode (struct-packed, byte-identical to pymavlink).
+        self._last_answer = _ACTUATORS.pack(self.codec, time_us, LOCKSTEP_FLAG, *controls, *_ZEROS16[len(controls):], mode)
         self.answered_us = time_us
         self.endpoint.send(self._last_answer, self.address)
 
