@@ -11,8 +11,8 @@ Definitions (docs/results.md):
 - inner loop: e_η = η − η_r with η_r = (φ_r, θ_r) of Eq. (34) and ψ_r of the trajectory, and also
   against the command filter's η_c; e_T/m = (T − T_r)/m with T the plant's true rotor thrust;
   per fault: the peak in [t_f, t_f + 1.5 s) and the maximum from t_f + 1.5 s to the next fault;
-- s_ro = e_ro + Λ_ro sig(ė_ro)^γ_ro recomputed from the true attitude, rates and thrust against
-  η_c and ∫∫T_r/m; recovery time = first time after a fault from which ‖s_ro‖ ≤ 0.03 until the
+- s_ro = e_ro + Λ_ro sig(ė_ro)^γ_ro recomputed from the true attitude, rates and body-z specific
+  force against η_c and ∫∫T_r/m; recovery time = first time after a fault from which ‖s_ro‖ ≤ 0.03 until the
   next fault;
 - chattering: total variation of the rotor speed commands per second (rad/s per s, mean over the
   rotors) and the RMS of their step-to-step change;
@@ -46,6 +46,7 @@ class RunData:
     rate: np.ndarray  # (n, 3) rad/s, true
     rotor_speed: np.ndarray  # (n, 4) true
     thrust_n: np.ndarray  # (n,) true rotor thrust
+    specific_force_z: np.ndarray  # (n,) true body-z specific force (what the accelerometer reads)
     wind: np.ndarray  # (n, 3)
     crashed: np.ndarray  # (n,) bool
     effectiveness: np.ndarray  # (n, 4)
@@ -113,6 +114,7 @@ def _load(run_dir: Path) -> RunData:
         position=arr(plant, "position_ned_m", 3), velocity=arr(plant, "velocity_ned_m_s", 3),
         euler=np.radians(arr(plant, "euler_deg", 3)), rate=arr(plant, "rate_body_rad_s", 3),
         rotor_speed=arr(plant, "rotor_speed_rad_s", 4), thrust_n=-arr(forces, "rotor_force_n", 3)[:, 2],
+        specific_force_z=arr(forces, "specific_force_m_s2", 3)[:, 2],
         wind=arr(plant, "wind_ned_m_s", 3), crashed=arr(plant, "crashed", 1)[:, 0] > 0.5,
         effectiveness=arr(plant, "effectiveness", 4),
         ref_p=arr(ref, "position_ned_m", 3), ref_v=arr(ref, "velocity_ned_m_s", 3), ref_yaw=arr(ref, "yaw_rad", 1)[:, 0],
@@ -189,8 +191,10 @@ def compute_metrics(run_dir: Path) -> dict:
     eta_r_norm_deg = np.degrees(np.linalg.norm(eta_err_r, axis=1))
     eta_c_norm_deg = np.degrees(np.linalg.norm(eta_err_c, axis=1))
     e_tm = d.thrust_n / BEBOP2.mass_kg - d.thrust_per_mass_r
-    # s_ro from the truth: channel 4 integrates the true (T − T_r)/m.
-    e4_dot = np.nancumsum(np.nan_to_num(e_tm)) * dt
+    # s_ro from the truth. Channel 4 integrates (T/m − T_r/m) with T/m the quantity the loop
+    # regulates, the body-z specific force (rotor thrust plus the small aerodynamic z force),
+    # here the plant's true one; e_T/m above uses the rotor thrust alone (the paper's T).
+    e4_dot = np.nancumsum(np.nan_to_num(-d.specific_force_z - d.thrust_per_mass_r)) * dt
     e4 = np.cumsum(e4_dot) * dt
     eta_dot = np.array([_euler_rates(eu, w) for eu, w in zip(d.euler, d.rate)]) if len(t) else np.zeros((0, 3))
     lam_ro, gam_ro = _gains(run, "ro")
