@@ -103,6 +103,11 @@ class SlidingModeGains:
         """The dimension n of Eq. (1)."""
         return int(self.lambda_.size)
 
+    @property
+    def kernel_arrays(self) -> tuple[FloatArray, ...]:
+        """(λ, γ, Γ⁻¹Λ⁻¹, 2 − γ, K1, K2, ρ): the argument order of the compiled laws."""
+        return (self.lambda_, self.gamma, self.inv_gamma_lambda, self.two_minus_gamma, self.k1, self.k2, self.rho)
+
     def scaled(self, c1: npt.ArrayLike = 1.0, c2: npt.ArrayLike = 1.0) -> SlidingModeGains:
         """Gains with K1 → c1·K1 and K2 → c2·K2 (§4.4's very-high-gain NTSMC: c1 = 12, c2 = 20).
 

@@ -84,8 +84,7 @@ class NTSMC:
     def __init__(self, gains: SlidingModeGains) -> None:
         self.gains = gains
         n_channels = gains.n_channels
-        self._gain_arrays = (gains.lambda_, gains.gamma, gains.inv_gamma_lambda, gains.two_minus_gamma,
-                             gains.k1, gains.k2, gains.rho)
+        self._gain_arrays = gains.kernel_arrays
         self._rhs = np.empty(n_channels)
         self._g1_f2_bar = np.empty(n_channels)
         self._effectiveness = np.empty((n_channels, n_channels))
