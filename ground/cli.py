@@ -48,6 +48,7 @@ def _parser() -> argparse.ArgumentParser:
     sc.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="extra FC parameter for this run")
     sc.add_argument("--search-gains", action="store_true",
                     help="§4.4: search the lowest inner-loop multipliers c1, c2 keeping NTSMC alive (many runs)")
+    sc.add_argument("--c2", default="1,2,5,10,20,40", help="with --search-gains: the K2 multipliers to try (default %(default)s)")
     sc.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     sc.add_argument("--quiet", action="store_true", help="no progress lines")
 
@@ -281,7 +282,13 @@ def _search_gains(scenario, args, params) -> int:
     """The lowest (c1, c2) keeping NTSMC alive: c2 over a grid, for each the lowest c1 by bisection."""
     base = args.log_dir / (args.run_name or f"{scenario.name}-gain-search-{_stamp()}")
     found = []
-    for c2 in (1.0, 2.0, 5.0, 10.0, 20.0, 40.0):
+    try:
+        grid = [float(x) for x in args.c2.split(",") if x.strip()]
+    except ValueError:
+        raise CliError(f"--c2 expects numbers separated by commas, got {args.c2!r}") from None
+    if not grid or not all(math.isfinite(c) and c > 0 for c in grid):
+        raise CliError("--c2 values must be positive")
+    for c2 in grid:
         lo, hi = 1.0, 32.0
         survives_hi = _survives(scenario, base, c2, hi, args, params)
         if not survives_hi:
