@@ -23,6 +23,7 @@ from enum import Enum
 
 from fc.state import Estimate
 from fc.vehicle.modes import FlightMode, PX4MainMode
+from sitl_common.geodesy import LocalTangentPlane
 from sitl_common.mavlink_io import mavlink
 from sitl_common.sim_protocol import FC_COMPONENT_ID, SYSTEM_ID
 
@@ -134,38 +135,9 @@ def sensor_health(estimate: Estimate, now_us: int, timeouts: HealthTimeouts = He
                         ahrs=ahrs)
 
 
-@dataclass(frozen=True)
-class GlobalOrigin:
-    """Geodetic position of the local NED origin. The conversion is the plant's GPS model
-    (plant_sitl/sensors/models.py: tangent plane at the origin with the WGS-84 radii of
-    curvature at its latitude, plus its altitude), so that GLOBAL_POSITION_INT agrees with
-    what the simulated GPS reports."""
-
-    lat_deg: float
-    lon_deg: float
-    alt_amsl_m: float
-
-    def _radii_m(self) -> tuple[float, float]:
-        a, f = 6378137.0, 1.0 / 298.257223563  # WGS-84
-        e2 = f * (2.0 - f)
-        s2 = math.sin(math.radians(self.lat_deg)) ** 2
-        w = math.sqrt(1.0 - e2 * s2)
-        meridian, prime_vertical = a * (1.0 - e2) / (w * w * w), a / w
-        return (meridian + self.alt_amsl_m,
-                (prime_vertical + self.alt_amsl_m) * math.cos(math.radians(self.lat_deg)))
-
-    def geodetic_from_ned(self, position_ned_m: Sequence[float]) -> tuple[float, float, float]:
-        """(lat_deg, lon_deg, alt_amsl_m) of a local NED position."""
-        north_radius, east_radius = self._radii_m()
-        return (math.degrees(math.radians(self.lat_deg) + float(position_ned_m[0]) / north_radius),
-                math.degrees(math.radians(self.lon_deg) + float(position_ned_m[1]) / east_radius),
-                self.alt_amsl_m - float(position_ned_m[2]))
-
-    def ned_from_geodetic(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> tuple[float, float, float]:
-        north_radius, east_radius = self._radii_m()
-        return ((math.radians(lat_deg) - math.radians(self.lat_deg)) * north_radius,
-                (math.radians(lon_deg) - math.radians(self.lon_deg)) * east_radius,
-                self.alt_amsl_m - alt_amsl_m)
+# The geodetic position of the local NED origin; the same conversion as the plant's GPS model
+# (sitl_common/geodesy.py), so GLOBAL_POSITION_INT agrees with what the simulated GPS reports.
+GlobalOrigin = LocalTangentPlane
 
 
 @dataclass(frozen=True)

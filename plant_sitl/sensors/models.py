@@ -22,6 +22,7 @@ import numba
 import numpy as np
 
 from plant_sitl.sensors.config import SensorConfig
+from sitl_common.geodesy import LocalTangentPlane, wgs84_radii_m  # noqa: F401 (re-exported)
 from sitl_common.rotations import quat_multiply, quat_to_dcm
 
 # Same compilation flags as the physics (plant_sitl/physics/jit.py): cached, exact IEEE maths.
@@ -106,16 +107,6 @@ _ISA_T0_C = 15.0
 _ISA_LAPSE_C_PER_M = 0.0065
 
 # WGS-84 ellipsoid (NIMA TR8350.2).
-WGS84_A_M = 6378137.0
-WGS84_F = 1.0 / 298.257223563
-WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
-
-
-def wgs84_radii_m(lat_deg: float) -> tuple[float, float]:
-    """Meridian (M) and prime-vertical (N) radii of curvature at a geodetic latitude."""
-    s2 = math.sin(math.radians(lat_deg)) ** 2
-    w = math.sqrt(1.0 - WGS84_E2 * s2)
-    return WGS84_A_M * (1.0 - WGS84_E2) / (w * w * w), WGS84_A_M / w
 
 
 def isa_pressure_hpa(alt_amsl_m: float) -> float:
@@ -376,6 +367,9 @@ class SensorSuite:
         self._odometry_period = periods["odometry"]
 
         self._params = self._build_params(config)
+        gps = config.gps
+        # The GPS model's tangent plane (the kernel uses its radii from the params array).
+        self.home_plane = LocalTangentPlane(gps.home_lat_deg, gps.home_lon_deg, gps.home_alt_amsl_m)
         self._noise_on = not config.noise_free
         # Noise off: one row of zeros stands in for the block (the kernel then adds exact zeros).
         self._noise = np.zeros((_NOISE_BLOCK_STEPS if self._noise_on else 1, _NOISE_SIZE))
@@ -405,13 +399,12 @@ class SensorSuite:
         p[_P_MAG_BIAS:_P_MAG_BIAS + 3] = config.mag.bias_gauss
         p[_P_BARO_BIAS] = config.baro.bias_hpa
         gps = config.gps
-        meridian_m, prime_vertical_m = wgs84_radii_m(gps.home_lat_deg)
-        lat0 = math.radians(gps.home_lat_deg)
-        p[_P_HOME_LAT_RAD] = lat0
+        plane = LocalTangentPlane(gps.home_lat_deg, gps.home_lon_deg, gps.home_alt_amsl_m)
+        p[_P_HOME_LAT_RAD] = math.radians(gps.home_lat_deg)
         p[_P_HOME_LON_RAD] = math.radians(gps.home_lon_deg)
         p[_P_HOME_ALT] = gps.home_alt_amsl_m  # == baro home (SensorConfig checks)
-        p[_P_NORTH_RADIUS] = meridian_m + gps.home_alt_amsl_m
-        p[_P_EAST_RADIUS] = (prime_vertical_m + gps.home_alt_amsl_m) * math.cos(lat0)
+        p[_P_NORTH_RADIUS] = plane.north_radius_m
+        p[_P_EAST_RADIUS] = plane.east_radius_m
         std = p[_P_STD:]
         std[_N_ACCEL:_N_ACCEL + 3] = config.imu.accel_noise_m_s2
         std[_N_GYRO:_N_GYRO + 3] = config.imu.gyro_noise_rad_s
@@ -431,18 +424,11 @@ class SensorSuite:
     def geodetic_from_ned(self, position_ned_m: np.ndarray) -> tuple[float, float, float]:
         """(lat_deg, lon_deg, alt_amsl_m) of a NED position, noise-free, with the GPS model's
         tangent-plane conversion (for ground truth such as HIL_STATE_QUATERNION)."""
-        p = self._params
-        north, east, down = float(position_ned_m[0]), float(position_ned_m[1]), float(position_ned_m[2])
-        return (math.degrees(p[_P_HOME_LAT_RAD] + north / p[_P_NORTH_RADIUS]),
-                math.degrees(p[_P_HOME_LON_RAD] + east / p[_P_EAST_RADIUS]),
-                float(p[_P_HOME_ALT]) - down)
+        return self.home_plane.geodetic_from_ned(position_ned_m)
 
     def ned_from_geodetic(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> np.ndarray:
         """Inverse of `geodetic_from_ned` (exact up to rounding)."""
-        p = self._params
-        return np.array([(math.radians(lat_deg) - p[_P_HOME_LAT_RAD]) * p[_P_NORTH_RADIUS],
-                         (math.radians(lon_deg) - p[_P_HOME_LON_RAD]) * p[_P_EAST_RADIUS],
-                         p[_P_HOME_ALT] - alt_amsl_m])
+        return np.array(self.home_plane.ned_from_geodetic(lat_deg, lon_deg, alt_amsl_m))
 
     def reset(self) -> None:
         """Back to step 0 with the seed's first noise sample: a rerun repeats exactly."""
