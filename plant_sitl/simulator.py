@@ -24,7 +24,7 @@ from plant_sitl.config import PlantConfig
 from plant_sitl.physics.dynamics import BD_SPECIFIC_FORCE
 from plant_sitl.physics.jit import jit
 from plant_sitl.physics.model import QuadrotorModel
-from plant_sitl.physics.wind import GustConfig, WindConfig, WindModel
+from plant_sitl.physics.wind import GustConfig, WindModel
 from plant_sitl.sensors import SensorReadings, SensorSuite
 from plant_sitl.sensors.models import TRUTH_SIZE, TRUTH_SPECIFIC_FORCE, TRUTH_TIME
 from sitl_common.sim_protocol import control_to_rotor_speed
@@ -204,5 +204,3 @@ class Simulator:
             return self.model.crash_reason
         return None
 
-    def current_wind_config(self) -> WindConfig:
-        return self.wind.config

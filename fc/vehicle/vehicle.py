@@ -38,7 +38,7 @@ from fc.vehicle.telemetry import (
     sensor_health,
 )
 from sitl_common.mavlink_io import mavlink
-from sitl_common.sim_protocol import FC_CMD_SCRIPT_HOLD, SYSTEM_ID, FC_COMPONENT_ID, ROTOR_SPEED_MAX_RAD_S, ROTOR_SPEED_MIN_RAD_S
+from sitl_common.sim_protocol import FC_CMD_SCRIPT_HOLD, FC_COMPONENT_ID, SYSTEM_ID, rotor_speed_to_control
 
 FORCE_MAGIC = 21196
 _LEVEL = {Severity.EMERGENCY: "critical", Severity.CRITICAL: "critical", Severity.ERROR: "error",
@@ -140,8 +140,7 @@ class Vehicle:
         mode = self.commander.output_mode
         if mode is OutputMode.CONTROL and est.valid(time_us):
             w = cascade.step(est, ref, self.estimator.body_to_ned)
-            span = ROTOR_SPEED_MAX_RAD_S - ROTOR_SPEED_MIN_RAD_S
-            controls = [min(1.0, max(0.0, (float(x) - ROTOR_SPEED_MIN_RAD_S) / span)) for x in w]
+            controls = [rotor_speed_to_control(float(x)) for x in w]
             out = OutputCommand(controls, True, "control")
         else:
             cascade.disengage()

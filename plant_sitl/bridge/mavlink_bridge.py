@@ -111,8 +111,6 @@ class PlantBridge:
         self.sent: list[tuple[FastMessage, tuple]] = []
         self.last_requests: list[mavlink.MAVLink_message] = []  # commands/params of the last datagram
         self._statustext_count = 0
-        self._rejected_actuators = 0
-        self._clamped_actuators = 0
 
     # ------------------------------------------------------------------ out
     def sensor_datagram(self) -> bytes:
@@ -224,14 +222,12 @@ class PlantBridge:
             if 0.0 <= c0 <= 1.0 and 0.0 <= c1 <= 1.0 and 0.0 <= c2 <= 1.0 and 0.0 <= c3 <= 1.0:
                 return ActuatorCommand(time_usec, controls, armed, bool(flags & 1))
         if armed and not all(math.isfinite(c) for c in controls):
-            self._rejected_actuators += 1
             self.notify(
                 "error",
                 f"actuators rejected (non-finite): {controls} at {time_usec} µs; previous command kept",
             )
             return None
         if armed and any(c < 0.0 or c > 1.0 for c in controls):
-            self._clamped_actuators += 1
             self.notify("warning", f"actuators clamped to [0, 1]: {controls} at {time_usec} µs")
         return ActuatorCommand(time_usec, controls, armed, bool(flags & 1))
 
