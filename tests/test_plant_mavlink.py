@@ -119,11 +119,16 @@ def scripted_run(tmp_path, name: str) -> tuple[list[tuple], list]:
     with PlantProcess(tmp_path / name, *IN_AIR, "--set", "wind.dryden.enabled=true") as plant:
         peer = SimPeer(plant.address)
         peer.hello()
+        # Commands go out once step 0 is here, so the plant reads them at a defined point (while
+        # it waits for our answer to step 0) and logs them in the same place in both runs.
+        first = peer.next_step()
         command(peer, SIM_CMD_ROTOR_EFFECTIVENESS, 2, 0.6, 0.2)
         command(peer, SIM_CMD_WIND, 2.0, -1.0, 0.0, 0.1)
+        peer.wait_for("COMMAND_ACK")
+        peer.wait_for("COMMAND_ACK")
         trace = []
         for k in range(300):
-            step = peer.next_step()
+            step = first if k == 0 else peer.next_step()
             s, o = step.one("HIL_SENSOR"), step.one("ODOMETRY")
             trace.append((step.time_usec, s.xacc, s.yacc, s.zacc, s.xgyro, s.ygyro, s.zgyro, o.x, o.y, o.z))
             c = TRIM + 0.02 * math.sin(0.05 * k)
