@@ -1,12 +1,18 @@
-"""Run every benchmark, print a markdown table and write bench/results.json (`make bench`).
+"""Run every benchmark, print a markdown summary and write bench/results.json (`make bench`).
 
-    .venv/bin/python bench/run_all.py [--quick] [--out bench/results.json]
+    .venv/bin/python bench/run_all.py [--quick] [--baseline ../old-checkout] [--out bench/results.json]
 
-- plant_step.py: in-process cost of one 2 ms period (hover and manoeuvre, with and without the
-  MCAP log) and its breakdown;
+- plant_step.py: the plant's step in-process with the log on, compiled vs library path;
+- fc_step.py: the FC's decode + step in-process with the log on, compiled vs library, INTSMC and NTSMC;
 - plant_lockstep.py: the plant process in lockstep against bench/echo_peer.py over UDP;
-- rotorpy_step.py: RotorPy's Multirotor.step for the same 2 ms step (needs the `bench` extra);
-- fc_step.py (the flight controller's own benchmark), when it runs, for the whole-stack picture.
+- stack_scenario.py: `ground scenario scenario3 --controller intsmc --no-figures` end to end
+  (and the same command in --baseline, side by side);
+- parallel.py: flights per minute with 1 and 2 stacks side by side, sleeping vs busy-polling;
+- rotorpy_step.py: RotorPy's Multirotor.step for the same 2 ms step (needs the `bench` extra).
+
+Every figure is a median of interleaved repeats; the machine and its load average at start and
+end are recorded (this machine is shared and its speed varies: compare ratios measured side by
+side in one run, not numbers from different runs).
 """
 
 from __future__ import annotations
@@ -21,103 +27,89 @@ from pathlib import Path
 
 from _common import REPO, machine
 
+import fc_step
+import parallel
 import plant_lockstep
 import plant_step
 import rotorpy_step
+import stack_scenario
 
-BUDGET_US = 80.0
+# The per-step and whole-stack bars (docs/benchmarks.md). Kept here so the summary says where
+# each figure stands; changing one is a decision for docs/benchmarks.md first.
+BARS = {"plant_step_us": 40.0, "fc_step_us": 50.0, "flight_rtf": 15.0, "e2e_s": 4.0}
 
 
-def _fmt(x: float) -> str:
-    return f"{x:.1f}"
+def _quiet(fn, *args, **kwargs):
+    with contextlib.redirect_stdout(sys.stderr):
+        return fn(*args, **kwargs)
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="shorter runs (noisier numbers)")
+    ap.add_argument("--baseline", type=Path, help="another checkout for the end-to-end comparison")
     ap.add_argument("--out", type=Path, default=REPO / "bench" / "results.json")
     args = ap.parse_args()
     steps, repeats = (1500, 3) if args.quick else (4000, 5)
-    lock_s, lock_repeats = (5.0, 1) if args.quick else (20.0, 3)
-
     results: dict = {"machine": machine(), "date_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-                     "load_average_at_start": os.getloadavg(), "budget_us": BUDGET_US, "plant_step": {}}
-    for flight in plant_step.FLIGHTS:
-        for log in (False, True):
-            key = f"{flight}_{'with' if log else 'without'}_log"
-            print(f"plant_step {key} …", file=sys.stderr, flush=True)
-            results["plant_step"][key] = plant_step.run(flight, steps, repeats, log=log)
+                     "load_average_at_start": os.getloadavg(), "bars": BARS}
+    print("plant_step …", file=sys.stderr, flush=True)
+    results["plant_step"] = plant_step.run("manoeuvre", steps, repeats, log=True)
+    print("fc_step …", file=sys.stderr, flush=True)
+    results["fc_step"] = fc_step.run(min(steps, 3000), repeats, log=True)
     print("plant_lockstep …", file=sys.stderr, flush=True)
-    results["plant_lockstep"] = plant_lockstep.run(lock_s, lock_repeats)
+    results["plant_lockstep"] = plant_lockstep.run(5.0 if args.quick else 20.0, 1 if args.quick else 3)
+    print("stack_scenario …", file=sys.stderr, flush=True)
+    stack_args = ["--repeats", "1" if args.quick else "3"]
+    if args.baseline is not None:
+        stack_args += ["--baseline", str(args.baseline)]
+    results["stack_scenario"] = _quiet(stack_scenario.main, stack_args)
+    print("parallel …", file=sys.stderr, flush=True)
+    results["parallel"] = _quiet(parallel.main, ["--flights", "2" if args.quick else "4", "--rounds", "1" if args.quick else "2"])
     try:
         print("rotorpy_step …", file=sys.stderr, flush=True)
         results["rotorpy"] = rotorpy_step.run(steps=300 if args.quick else 1000, repeats=repeats)
     except ImportError as exc:
         results["rotorpy"] = {"error": f"rotorpy not installed ({exc}); pip install -e '.[bench]'"}
-
-    try:
-        print("fc_step …", file=sys.stderr, flush=True)
-        import fc_step
-
-        with contextlib.redirect_stdout(sys.stderr):
-            fc = fc_step.main(["--steps", "1000" if args.quick else "3000", "--repeats", str(repeats)])
-        results["fc_step"] = {"results": fc["results"], "intsmc_over_ntsmc": fc.get("intsmc_over_ntsmc")}
-    except Exception as exc:  # the FC's benchmark is another team's: report, do not fail
-        results["fc_step"] = {"error": f"{type(exc).__name__}: {exc}"}
     results["load_average_at_end"] = os.getloadavg()
-
-    ps = results["plant_step"]
-    physics_us = ps["hover_without_log"]["parts_us"]["physics"]
-    rp = results.get("rotorpy", {})
-    if "us_per_step" in rp:
-        rp_us = rp["us_per_step"]["median"]
-        results["ratios"] = {
-            "rotorpy_step_over_plant_physics": rp_us / physics_us,
-            "rotorpy_step_over_plant_step_without_log": rp_us / ps["hover_without_log"]["total_us"]["median"],
-            "rotorpy_step_over_plant_step_with_log": rp_us / ps["hover_with_log"]["total_us"]["median"],
-        }
     args.out.write_text(json.dumps(results, indent=2) + "\n")
 
     m = results["machine"]
-    print(f"\nMachine: {m['cpu_model']}, {m['nproc']} cores (nproc), Python {m['python']}\n")
-    print("In-process cost of one 2 ms control period (µs; median of repeats, min in brackets)\n")
-    parts = plant_step.PARTS + ("other",)
-    print("| flight | log | total | " + " | ".join(parts) + " |")
-    print("|---|---|---|" + "---|" * len(parts))
-    for key, r in ps.items():
-        t = r["total_us"]
-        cells = " | ".join(_fmt(r["parts_us"][p]) for p in parts)
-        print(f"| {r['flight']} | {'on' if r['log'] else 'off'} | {_fmt(t['median'])} ({_fmt(t['min'])}) | {cells} |")
-    print(f"\nBudget: {BUDGET_US:.0f} µs per period.\n")
-    lk = results["plant_lockstep"]
-    print("Lockstep, plant process ↔ echo peer process over loopback UDP (hover)\n")
-    print("| variant | µs/step | steps/s | real-time factor |")
+    print(f"\nMachine: {m['cpu_model']}, {m['nproc']} cores, Python {m['python']}; load average "
+          f"{results['load_average_at_start'][0]:.2f} at start, {results['load_average_at_end'][0]:.2f} at end\n")
+    ps, fs = results["plant_step"], results["fc_step"]
+    print("| per step, log on (µs, median [min]) | compiled | library | bar |")
     print("|---|---|---|---|")
+    c, lib = ps["us_per_step"]["compiled"], ps["us_per_step"]["library"]
+    print(f"| plant, manoeuvre | {c['median']:.1f} [{c['min']:.1f}] | {lib['median']:.1f} [{lib['min']:.1f}] | "
+          f"≤ {BARS['plant_step_us']:.0f} |")
+    for controller in fc_step.CONTROLLERS:
+        c, lib = fs["us_per_step"][f"{controller} compiled"], fs["us_per_step"][f"{controller} library"]
+        print(f"| FC decode + step, {controller} | {c['median']:.1f} [{c['min']:.1f}] | "
+              f"{lib['median']:.1f} [{lib['min']:.1f}] | ≤ {BARS['fc_step_us']:.0f} |")
+    print("\n| `ground scenario scenario3 --controller intsmc --no-figures` | wall s | flight real-time factor | logs MB |")
+    print("|---|---|---|---|")
+    for name, v in results["stack_scenario"]["variants"].items():
+        print(f"| {name} | {v['wall_s']['median']:.2f} | {v['rtf']['median']:.2f}× | {v['log_total_mb']:.2f} |")
+    print(f"\nbars: end to end ≤ {BARS['e2e_s']:.0f} s, flight ≥ {BARS['flight_rtf']:.0f}× real time\n")
+    print("| batch of Scenario 3 flights | flights per minute | real-time factor per flight |")
+    print("|---|---|---|")
+    for name, v in results["parallel"]["summary"].items():
+        print(f"| {name} | {v['flights_per_minute']:.1f} | {v['mean_rtf']:.1f}× |")
+    lk = results["plant_lockstep"]
+    print("\n| plant process ↔ echo peer, loopback UDP | µs/step | real-time factor |")
+    print("|---|---|---|")
     for key, _, _ in plant_lockstep.VARIANTS:
         if key in lk:
             r = lk[key]
-            print(f"| {key.replace('_', ' ')} | {_fmt(r['us_per_step']['median'])} "
-                  f"({_fmt(r['us_per_step']['min'])}) | {r['steps_per_s']:.0f} | {r['real_time_factor']:.1f}× |")
+            print(f"| {key.replace('_', ' ')} | {r['us_per_step']['median']:.1f} | {r['real_time_factor']:.1f}× |")
+    rp = results["rotorpy"]
     if "us_per_step" in rp:
-        ratios = results["ratios"]
-        print(f"\nRotorPy {rp['rotorpy_version']} Multirotor.step (2 ms, Crazyflie params, hover): "
-              f"{_fmt(rp['us_per_step']['median'])} µs per step = "
-              f"{ratios['rotorpy_step_over_plant_physics']:.0f}× the plant's physics, "
-              f"{ratios['rotorpy_step_over_plant_step_without_log']:.0f}× its whole step without log, "
-              f"{ratios['rotorpy_step_over_plant_step_with_log']:.0f}× with log.")
+        print(f"\nRotorPy {rp['rotorpy_version']} Multirotor.step (2 ms, hover): {rp['us_per_step']['median']:.0f} µs "
+              f"per step, {rp['us_per_step']['median'] / ps['us_per_step']['compiled']['median']:.0f}× the plant's "
+              "whole compiled step with its log.")
     else:
         print(f"\nRotorPy: {rp.get('error')}")
-    fcr = results["fc_step"]
-    if "results" in fcr:
-        print("\nFlight controller, in-process (bench/fc_step.py: decode + control step, µs, median)\n")
-        print("| controller | µs/step |")
-        print("|---|---|")
-        for key, r in fcr["results"].items():
-            print(f"| {key} | {_fmt(r['decode+step']['median'])} |")
-    else:
-        print(f"\nfc_step: {fcr.get('error')}")
-    la0, la1 = results["load_average_at_start"], results["load_average_at_end"]
-    print(f"\nLoad average (1 min) at start / end: {la0[0]:.2f} / {la1[0]:.2f}")
     print(f"\nwritten: {args.out}")
     return 0
 

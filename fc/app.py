@@ -228,12 +228,18 @@ class FlightController:
                 if clock() >= deadline:
                     return got
             got = True
-            self._plant_datagram(received[0])
-            self._try_step()
+            self.handle_plant_datagram(received[0])
             if self.pending_step_us is not None:  # held (session horizon): wait in select
                 return got
             deadline = clock() + spin_s
         return got
+
+    def handle_plant_datagram(self, data: bytes) -> None:
+        """One datagram from the plant, and the control step it completes if the clock allows
+        (answer, telemetry and log included): what the loop does for each. Benchmarks and
+        in-process tests drive the FC through this and `handle_gcs_datagram`."""
+        self._plant_datagram(data)
+        self._try_step()
 
     def _drain_plant(self) -> None:
         receive = self.plant.endpoint.receive
@@ -372,27 +378,32 @@ class FlightController:
         port = self.ports[link_name]
         self._telemetry_due_us = 0  # a new destination, or a command that changes the streams
         while (datagram := port.link.endpoint.receive()) is not None:
-            port.link.peers.add(datagram.sender)
-            rows = port.setpoint_rows(datagram.data)
-            if rows is not None:
-                # A datagram of nothing but setpoints for us (a ground script's stream): decoded
-                # in one compiled call, with the same meaning as one by one below.
-                self.vehicle.setpoints(rows, self.time_us)
-                if self.vehicle.has_events():
-                    for event in self.vehicle.drain_events():
-                        self.notify(event.level, event.text)
-                self._try_step()
-                continue
+            self.handle_gcs_datagram(link_name, datagram.data, datagram.sender)
+
+    def handle_gcs_datagram(self, link_name: str, data: bytes, sender: tuple[str, int]) -> None:
+        """One datagram from a ground link (`link_name`: "gcs" or "api") sent from `sender`."""
+        port = self.ports[link_name]
+        port.link.peers.add(sender)
+        rows = port.setpoint_rows(data)
+        if rows is not None:
+            # A datagram of nothing but setpoints for us (a ground script's stream): decoded
+            # in one compiled call, with the same meaning as one by one below.
+            self.vehicle.setpoints(rows, self.time_us)
+            if self.vehicle.has_events():
+                for event in self.vehicle.drain_events():
+                    self.notify(event.level, event.text)
+            self._try_step()
+            return
+        try:
+            messages = parse_datagram(port.codec, data)
+        except Exception as exc:  # robust parsing makes this rare; never die of input
+            self.notify("warning", f"unparseable datagram on {link_name}: {exc}")
+            return
+        for msg in messages:
             try:
-                messages = parse_datagram(port.codec, datagram.data)
-            except Exception as exc:  # robust parsing makes this rare; never die of input
-                self.notify("warning", f"unparseable datagram on {link_name}: {exc}")
-                continue
-            for msg in messages:
-                try:
-                    self._handle_gcs_message(link_name, datagram.sender, msg)
-                except Exception as exc:  # noqa: BLE001 - one bad message must not bring the vehicle down
-                    self.notify("error", f"{msg.get_type()} on {link_name} not handled: {type(exc).__name__}: {exc}")
+                self._handle_gcs_message(link_name, sender, msg)
+            except Exception as exc:  # noqa: BLE001 - one bad message must not bring the vehicle down
+                self.notify("error", f"{msg.get_type()} on {link_name} not handled: {type(exc).__name__}: {exc}")
 
     def _handle_gcs_message(self, link_name: str, sender: tuple[str, int], msg) -> None:
         kind = msg.get_type()

@@ -408,10 +408,13 @@ _RECORD_TYPES = {"d": "float64", "f": "float32", "B": "uint8", "c": "uint8", "s"
 
 def message_record(layout: MessageLayout) -> Record:
     """A log record of one MAVLink message type: its fields in wire order with their wire types
-    (char arrays as uint8 arrays), so `record.pack(values, index)` logs exactly what was sent."""
+    (char arrays as uint8 arrays) and the units the message definition gives them, so
+    `record.pack(values, index)` logs exactly what was sent."""
     fmt = layout.msg_class.unpacker.format
     codes = [c for c in fmt[1:] if not c.isdigit()]
-    fields = [Field(name, _RECORD_TYPES[code], layout._counts[name]) for name, code in zip(layout.fields, codes)]
+    units = getattr(layout.msg_class, "fieldunits_by_name", {})
+    fields = [Field(name, _RECORD_TYPES[code], layout._counts[name], units.get(name, ""))
+              for name, code in zip(layout.fields, codes)]
     return Record(f"mavlink/{layout.name}", fields, doc=f"MAVLink {layout.name} ({layout.msg_id}), fields in wire order.")
 
 

@@ -1074,6 +1074,11 @@ class LogFile:
         layouts.append(layout)
         return layout
 
+    def log_times(self, topic: str) -> np.ndarray:
+        """Log times [ns] of the topic's messages in file order (nothing is decoded)."""
+        ids = [cid for cid, c in self.channels.items() if c.topic == topic]
+        return self._index[np.isin(self._index[:, 1], ids), 2].copy()
+
     def messages(self) -> Iterator[tuple[str, int, dict[str, Any]]]:
         """(topic, log time ns, message as a dict) in file order. ROS 1 payloads become nested
         dicts; NaN floats come back as None in both encodings."""
