@@ -57,6 +57,14 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("run", type=Path, help="a run directory (with plant.mcap, fc.mcap, ground.mcap) or a parent of several")
     rep.add_argument("--no-figures", action="store_true")
 
+    cmp_ = sub.add_parser("compare", help="do two sets of runs give the same results? (crashes, crash times, metrics)")
+    cmp_.add_argument("before", type=Path, help="a run directory or a parent of several (a demo, a sweep)")
+    cmp_.add_argument("after", type=Path, help="the runs at the same paths to compare with")
+    cmp_.add_argument("--rel", type=float, default=0.01, help="relative tolerance of continuous metrics (default %(default)s)")
+    cmp_.add_argument("--step", type=float, default=0.002,
+                      help="crash-time tolerance in s: one control step (default %(default)s)")
+    cmp_.add_argument("--verbose", action="store_true", help="also list the metrics that differ within the tolerance")
+
     demo = sub.add_parser("demo", help="the paper's Scenarios 1-3 and §4.4 with every controller; table and figures")
     demo.add_argument("--log-dir", type=Path, default=Path("logs"))
     demo.add_argument("--duration", type=float, help="shorten every run (simulated s; default: the paper's 30 s)")
@@ -95,7 +103,8 @@ class CliError(Exception):
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        return {"fly": _fly, "fault": _fault, "scenario": _scenario, "report": _report, "demo": _demo}[args.command](args)
+        return {"fly": _fly, "fault": _fault, "scenario": _scenario, "report": _report, "compare": _compare,
+                "demo": _demo}[args.command](args)
     except CliError as exc:
         print(f"ground: {exc}", file=sys.stderr)
         return 2
@@ -362,6 +371,17 @@ def _survives(scenario, base, c2, c1, args, params) -> bool:
                     {**params, "RO_K1_MULT": c1, "RO_K2_MULT": c2})
     (outcome,) = _fly_batch([flight], args, figures=False, quiet=True)
     return not outcome.results["crashed"]
+
+
+def _compare(args) -> int:
+    from ground.compare import compare_dirs
+
+    for path in (args.before, args.after):
+        if not path.is_dir():
+            raise CliError(f"{path} is not a directory")
+    if not (math.isfinite(args.rel) and args.rel >= 0 and math.isfinite(args.step) and args.step >= 0):
+        raise CliError("--rel and --step must be finite and ≥ 0")
+    return 1 if compare_dirs(args.before, args.after, args.step, args.rel, args.verbose) else 0
 
 
 def _report(args) -> int:

@@ -16,11 +16,12 @@ Rates (`LogConfig.profile`): "default" logs /plant/state every step, /plant/forc
 the sensor messages, the actuators and /tf every 10th step (50 Hz at 500 Hz); "full" logs
 everything every step. Every record is encoded by one compiled call from the values at hand.
 
-Deferred writes: `step`, `sensors` and `actuators` encode at once but queue the records;
-`flush_pending()` writes the queue. The lockstep loop calls it right after sending the sensors,
-so a chunk's compression overlaps the flight controller's turn instead of lengthening the round
-trip. Every other write and `close()` flush it first, so the file is the same (same records,
-order and log times) as writing at once.
+Deferred writes: `step`, `sensors` and `actuators` queue their records in the log's
+`RecordQueue` (one compiled call each); `flush_pending()` moves the queue into the file when the
+flush period has passed or the queue is half full. The lockstep loop calls it right after
+sending the sensors, so the chunk work overlaps the flight controller's turn instead of
+lengthening the round trip. Every other write and `close()` drain the queue first, so the file
+is the same (records, order, log times, chunk boundaries) as writing each record at once.
 """
 
 from __future__ import annotations

@@ -116,6 +116,15 @@ def test_logs_read_the_same_with_the_mcap_library_and_its_ros1_decoder(short_run
         assert ours == theirs, log
 
 
+def test_every_channel_and_field_a_run_logs_is_in_docs_logs(short_runs):
+    # docs/logs.md is the reader's map of the files: a channel or field added without it fails.
+    from sitl_common.log_reference import undocumented
+
+    missing = undocumented(short_runs[0], (REPO / "docs" / "logs.md").read_text())
+    assert missing == [], ("docs/logs.md is stale: run python -m sitl_common.log_reference RUN --write "
+                           "docs/logs.md\n" + "\n".join(missing))
+
+
 def test_fault_reaches_the_plant_at_the_stated_time(short_runs):
     events = read_topic(short_runs[0] / "plant.mcap", "/plant/events")
     assert [(round(m["t_s"], 6), m["event"]["rotor"], m["event"]["effectiveness"]) for _, m in events] == [(1.5, 1, 0.5)]
