@@ -11,7 +11,8 @@ $(STAMP): pyproject.toml Makefile
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
 	# MAVProxy for the real-client tests: its GUI dependencies are not needed headless, so it is
-	# installed without them, plus the few modules it imports at start (mavlink-interop.md).
+	# installed without them, plus the few modules it imports at start (docs/connecting.md,
+	# "Headless MAVProxy and MAVSDK").
 	$(PY) -m pip install --quiet --no-deps 'mavproxy==1.8.75' pyserial pynmeagps defusedxml
 	rm -f $(VENV)/.installed-*
 	touch $(STAMP)

@@ -181,8 +181,21 @@ def fly_batch(flights: list[Flight], *, jobs: int = 1, figures: bool = True,
     return outcomes
 
 
-def default_jobs() -> int:
-    """Stacks side by side by default: one per two cores (a lockstep stack keeps about one core
-    busy with its plant and FC, and the ground, metrics and figures need the rest), at least one.
-    docs/benchmarks.md has the flights per minute behind this choice."""
-    return max(1, (os.cpu_count() or 1) // 2)
+def default_jobs(flights: int) -> int:
+    """Stacks side by side by default: one per core, at most one per flight. Measured on 2 cores
+    (docs/benchmarks.md, "Flights side by side"): two sleeping stacks give 8.3 flights per minute
+    against 5.9 for one, because a lockstep stack leaves a core idle while its processes wake each
+    other up."""
+    return max(1, min(flights, os.cpu_count() or 1))
+
+
+# Busy-polling (the plant's and FC's `spin_s`) pays only when each polling process has a core of
+# its own: one stack on 2 cores goes from 4.5x to 6.6x real time, two stacks side by side fall
+# from 8.3 to 2.1 flights per minute (docs/benchmarks.md).
+DEFAULT_SPIN_S = 0.002
+
+
+def default_spin_s(jobs: int) -> float:
+    """The busy-poll for `jobs` stacks side by side: DEFAULT_SPIN_S if plant and FC of every stack
+    can each have a core, else 0 (they sleep)."""
+    return DEFAULT_SPIN_S if 2 * jobs <= (os.cpu_count() or 1) else 0.0

@@ -76,9 +76,10 @@ def _parser() -> argparse.ArgumentParser:
 def _stack_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--log-profile", default="default", choices=("default", "full"),
                    help="what the logs hold at which rate (docs/logs.md; default %(default)s)")
-    p.add_argument("--spin", type=float, default=0.0, metavar="SECONDS",
-                   help="plant and FC busy-poll this long for each other (faster with a core for each; "
-                        "docs/benchmarks.md). Default 0: they sleep")
+    p.add_argument("--spin", type=float, metavar="SECONDS",
+                   help="plant and FC busy-poll this long for each other before sleeping (0: they sleep). "
+                        "Default: 0.002 when every stack's plant and FC can have a core each, else 0 "
+                        "(docs/benchmarks.md)")
     p.add_argument("--no-fast-steps", action="store_true",
                    help="run every step through the library paths instead of the compiled steady steps "
                         "(the same results, slower)")
@@ -86,8 +87,8 @@ def _stack_args(p: argparse.ArgumentParser) -> None:
 
 def _batch_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, metavar="N",
-                   help="fly N runs side by side, each its own plant and FC (default: one per two cores, at least "
-                        "one; docs/benchmarks.md)")
+                   help="fly N runs side by side, each its own plant and FC (default: one per core, at most one "
+                        "per run; docs/benchmarks.md)")
     p.add_argument("--quiet", action="store_true", help="no progress bars or lines")
 
 
@@ -278,11 +279,12 @@ def _fly_batch(flights, args, figures: bool, comparisons=(), quiet: bool | None 
     quiet = args.quiet if quiet is None else quiet
     board = None if quiet else ProgressBoard()
     wall0 = time.monotonic()
-    outcomes = fly_batch(flights, jobs=_jobs(args), figures=figures, comparisons=tuple(comparisons),
-                         options=_options(args), board=board)
+    jobs = _jobs(args, len(flights))
+    outcomes = fly_batch(flights, jobs=jobs, figures=figures, comparisons=tuple(comparisons),
+                         options=_options(args, jobs), board=board)
     wall = time.monotonic() - wall0
     if not quiet and len(flights) > 1:
-        print(f"{len(flights)} flights in {wall:.1f} s with {_jobs(args)} at a time "
+        print(f"{len(flights)} flights in {wall:.1f} s with {jobs} at a time "
               f"({60.0 * len(flights) / wall:.1f} flights per minute)", flush=True)
     failed = [o for o in outcomes if o.error is not None]
     if failed:
@@ -312,18 +314,21 @@ def _scenario(args) -> int:
     return 0
 
 
-def _options(args):
+def _options(args, jobs: int = 1):
+    """The stack options of `jobs` stacks side by side (the busy-poll default depends on it)."""
+    from ground.batch import default_spin_s
     from ground.processes import StackOptions
 
-    if not (math.isfinite(args.spin) and 0.0 <= args.spin < 0.02):
+    spin = default_spin_s(jobs) if args.spin is None else args.spin
+    if not (math.isfinite(spin) and 0.0 <= spin < 0.02):
         raise CliError("--spin must be in [0, 0.02) s")
-    return StackOptions(log_profile=args.log_profile, spin_s=args.spin, fast_steps=not args.no_fast_steps)
+    return StackOptions(log_profile=args.log_profile, spin_s=spin, fast_steps=not args.no_fast_steps)
 
 
-def _jobs(args) -> int:
+def _jobs(args, flights: int = 1) -> int:
     from ground.batch import default_jobs
 
-    jobs = default_jobs() if args.jobs is None else args.jobs
+    jobs = default_jobs(flights) if args.jobs is None else args.jobs
     if jobs < 1:
         raise CliError("--jobs must be ≥ 1")
     return jobs

@@ -1,9 +1,10 @@
 """Reference trajectories the ground streams as SET_POSITION_TARGET_LOCAL_NED: analytic position,
 velocity, acceleration and heading (with its rate and acceleration), in NED.
 
-The paper's "spiral" has no published formula (plant-model.md, **choice**): a horizontal circle of
-radius 2 m and period 20 s climbing at 0.1 m/s from 2 m above ground, heading rising smoothly by
-30° between 5 s and 10 s and back between 20 s and 25 s (sums of logistic functions).
+The paper's "spiral" has no published formula (docs/controller.md, "Reference trajectory"): a
+horizontal circle of radius 2 m and period 20 s climbing at 0.1 m/s from 2 m above ground, heading
+rising smoothly by 30° between 5 s and 10 s and back between 20 s and 25 s (sums of logistic
+functions).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 The plant (the "real" vehicle) and the flight controller (its simplified model) must agree on
 this table, so both build their matrices from it. Numbers are the paper's Table 1 and the nominal
-hover coefficients of `shared/reference/plant-model.md`.
+hover coefficients of docs/plant.md, "Rigid body and rotors".
 
 Rotor numbering follows the paper's Eq. (33) (rows Mx, My, Mz, T):
     [-b k1,  b k2,  b k3, -b k4]
@@ -41,7 +41,8 @@ class Airframe:
     arm_lateral_m: float = 0.0775  # b: |y| of each hub
     arm_longitudinal_m: float = 0.0975  # l: |x| of each hub
     rotor_radius_paper_m: float = 0.064  # R of Table 1 (documentation only)
-    # Radius the identified aerodynamic coefficients are defined with (plant-model.md, **choice**).
+    # Radius the identified aerodynamic coefficients are defined with (docs/plant.md, "Identified
+    # aerodynamics": a choice).
     rotor_radius_aero_m: float = 0.075
     # Nominal hover coefficients of the identified model at zero advance ratio.
     thrust_coeff_n_per_rad2_s2: float = 1.90e-6  # k: T_i = k ω_i²

@@ -1,7 +1,7 @@
 """MAVLink 2 codec and UDP endpoints shared by the plant, the FC and the ground script.
 
 pymavlink must see MAVLINK20=1 before its first import, otherwise the first MAVLink 2 packet
-rebuilds the codec (mavlink-interop.md, "MAVLink 2 signing"); importing this module sets it.
+rebuilds the codec (docs/connecting.md, "pymavlink"); importing this module sets it.
 """
 
 from __future__ import annotations

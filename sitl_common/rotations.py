@@ -29,7 +29,7 @@ def quat_to_dcm(q: np.ndarray) -> np.ndarray:
 
 
 def euler_to_dcm(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """L_IB = Rz(ψ) Ry(θ) Rx(φ) (plant-model.md, "Frames and kinematics")."""
+    """L_IB = Rz(ψ) Ry(θ) Rx(φ) (docs/plant.md, "Frames")."""
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)

@@ -2,7 +2,7 @@
 processes, a pymavlink GCS peer on the FC's GCS link (tests/support/fc_peer.py).
 
 Expected values come from the PX4 dialect and what QGC/MAVSDK/MAVProxy expect
-(shared/reference/mavlink-interop.md), from PX4's parameter names and defaults, and from the
+(docs/connecting.md, "What PX4 tools expect"), from PX4's parameter names and defaults, and from the
 physics of a noise-free plant in still air. All timing is FC time (time_boot_ms of the FC's
 telemetry = simulated time in lockstep), never wall time; wall timeouts only bound the waits.
 
@@ -37,7 +37,8 @@ from tests.support.fc_peer import Recording, SetpointStream, bytewise_int, param
 from tests.support.logs import finished_topic
 from tests.support.processes import IN_AIR_2M, Stack
 
-# PX4 custom_mode = main << 16 | sub << 24 (px4_custom_mode.h; the reference's values).
+# PX4 custom_mode = main << 16 | sub << 24 (px4_custom_mode.h; docs/connecting.md, "Vehicle identity
+# and modes").
 HOLD = 50593792  # AUTO (4) / LOITER (3)
 TAKEOFF = 33816576  # AUTO / TAKEOFF (2)
 LAND = 100925440  # AUTO / LAND (6)

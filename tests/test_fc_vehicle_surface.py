@@ -86,7 +86,7 @@ def as_bytewise_float(value: int) -> float:
 
 # ------------------------------------------------------------------------------------ modes
 
-REFERENCE_VALUES = {  # mavlink-interop.md
+REFERENCE_VALUES = {  # docs/connecting.md, "Vehicle identity and modes"
     FlightMode.POSCTL: 196608, FlightMode.OFFBOARD: 393216, FlightMode.HOLD: 50593792,
     FlightMode.TAKEOFF: 33816576, FlightMode.LAND: 100925440,
 }

@@ -23,11 +23,14 @@ def ground(*args: str, timeout: float = 240.0) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def short_runs(tmp_path_factory):
-    """The short Scenario 3, flown twice with the same files and code (the second with the
-    processes busy-polling), and once more through the library paths only (no compiled steps)."""
+    """The short Scenario 3, flown twice with the same files and code (the first with the
+    processes sleeping, the second busy-polling), and once more through the library paths only
+    (no compiled steps). The spin is explicit: the suite runs two tests at a time on 2 cores,
+    where the single-stack default (busy-polling) would fight the other test for the cores."""
     base = tmp_path_factory.mktemp("ground")
     out = []
-    for name, extra in (("a", ()), ("b", ("--spin", "0.001")), ("slow", ("--no-fast-steps", "--no-figures"))):
+    for name, extra in (("a", ("--spin", "0")), ("b", ("--spin", "0.001")),
+                        ("slow", ("--spin", "0", "--no-fast-steps", "--no-figures"))):
         result = ground("scenario", SHORT_S3, "--log-dir", str(base), "--run-name", name, "--quiet", *extra)
         assert result.returncode == 0, result.stderr + result.stdout
         out.append(base / name / "intsmc")

@@ -44,7 +44,8 @@ def test_nominal_model_is_the_airframe():
     np.testing.assert_array_equal(
         dropped.inertia_kg_m2, np.diag([BEBOP2.ixx_kg_m2, BEBOP2.iyy_kg_m2, BEBOP2.izz_kg_m2])
     )
-    # Equal nominal rotor speeds hold the nominal weight: ≈ 708 rad/s (plant-model.md).
+    # Equal nominal rotor speeds hold the nominal weight: ≈ 708 rad/s (docs/plant.md, "Rigid body
+    # and rotors").
     assert math.sqrt(NOMINAL.hover_rotor_speed_sq_rad2_s2) == pytest.approx(BEBOP2.hover_rotor_speed_rad_s, rel=1e-12)
     assert math.sqrt(NOMINAL.hover_rotor_speed_sq_rad2_s2) == pytest.approx(708.0, abs=1.0)
 

@@ -1,6 +1,6 @@
 """Real MAVLink clients against the plant + FC processes: MAVSDK-Python (the C++ core in-process)
 and MAVProxy (a separate headless process). These are the proof that tools written for PX4
-accept this vehicle unchanged (shared/reference/mavlink-interop.md).
+accept this vehicle unchanged (docs/connecting.md, "What PX4 tools expect").
 
 Both packages are installed by the project's setup (see the Makefile); a missing one fails the
 test loudly rather than skipping it. MAVSDK's own timeouts are wall-clock (0.5 s per command,

@@ -137,7 +137,7 @@ def test_paper_gusts_reach_6_m_s_on_x_and_y_separately() -> None:
     assert wind[:, 0].max() == pytest.approx(6.0, abs=1e-12)
     assert wind[:, 1].max() == pytest.approx(6.0, abs=1e-12)
     assert np.all(wind[:, 2] == 0.0)
-    # Peaks where the reconstruction puts them (plant-model.md: 14.0 s and 21.5 s).
+    # Peaks where the reconstruction puts them (docs/plant.md, "Gusts": 14.0 s and 21.5 s).
     assert times[np.argmax(wind[:, 0])] == pytest.approx(14.0, abs=1e-9)
     assert times[np.argmax(wind[:, 1])] == pytest.approx(21.5, abs=1e-9)
 

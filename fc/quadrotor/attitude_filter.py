@@ -2,8 +2,9 @@
 
 The inner loop (n = 4) needs ÿ_r, i.e. η̈_r, but the outer loop hands it only η_r. The paper is
 silent; the usual answer is a critically damped second-order filter ẍ = ω²(x_r − x) − 2ζω ẋ
-whose bandwidth sits above the outer loop's and below the inner loop's (paper-notes). It is
-discretised exactly (zero-order hold of x_r over a step): a 2 × 2 matrix exponential, once.
+whose bandwidth sits above the outer loop's and below the inner loop's (docs/controller.md,
+"Choices where the paper is silent", attitude command filter). It is discretised exactly
+(zero-order hold of x_r over a step): a 2 × 2 matrix exponential, once.
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ nominal airframe multiplied by the paper's uncertainty factors
 It is never updated when rotors fail (§4.3: "constant Ḡ_m and Ī_v are consistently used by both
 controllers in spite of faults"); its arrays are read-only to make that invariant hard to break.
 
-Rotational loop (paper-notes "Rotational loop", Eq. (35)), with u = ω² (rad²/s²):
+Rotational loop (docs/controller.md, "The cascade"; Eq. (35)), with u = ω² (rad²/s²):
     [Ω̇; T/m] = f̄2(Ω) + Ḡ2 ω²,   Ḡ2 = diag(Ī_v⁻¹, 1/m̄) Ḡ_m,   f̄2(Ω) = [−Ī_v⁻¹ Ω × (Ī_v Ω); 0].
 
 **Choice — the product of inertia Ixz is dropped by default.** Table 1 lists Ixz = 1.42e-5 kg·m²,

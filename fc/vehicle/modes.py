@@ -7,7 +7,7 @@ reserved, reserved, main_mode, sub_mode). QGroundControl (PX4FirmwarePlugin, exa
 match), MAVSDK (px4_custom_mode.h copy) and pymavlink (mavutil.interpret_px4_mode, main mode
 first) decode it with that table, so the values here must be PX4's.
 
-A mode change arrives as (mavlink-interop.md):
+A mode change arrives as (docs/connecting.md, "Vehicle identity and modes"):
 * SET_MODE (11): full 32-bit custom_mode (QGC; no ACK, the heartbeat confirms);
 * MAV_CMD_DO_SET_MODE (176): param2 = main mode, param3 = sub mode (MAVSDK: offboard 6/0,
   hold 4/3; pymavlink set_mode_px4);

@@ -1,7 +1,7 @@
 """The plant's MAVLink side: sensor messages out, actuator and simulation-control messages in.
 
-Message set and conventions: shared/reference/mavlink-interop.md ("Plant ↔ flight controller",
-"ODOMETRY", "Rotor speed telemetry", "Failure injection"), and sitl_common/sim_protocol.py for
+Message set and conventions: docs/protocol.md ("Messages", "Simulation control") and
+docs/connecting.md ("Simulator link", "Failure injection"), and sitl_common/sim_protocol.py for
 the simulation-control commands. The bridge never touches a socket: it turns a simulator step
 into one datagram and a datagram into actions, so the clock loops (clock.py) own all I/O.
 
@@ -69,7 +69,7 @@ from sitl_common.sim_protocol import (
 )
 
 # HIL_SENSOR.fields_updated: accel 0x7 | gyro 0x38 | mag 0x1C0 | abs pressure, pressure alt,
-# temperature 0x1A00 (mavlink-interop.md).
+# temperature 0x1A00 (docs/connecting.md, "Simulator link").
 HIL_SENSOR_FIELDS = 0x7 | 0x38 | 0x1C0 | 0x1A00
 _GUST_AXES = {1: "north", 2: "east", 3: "down"}
 

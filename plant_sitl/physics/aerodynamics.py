@@ -1,7 +1,7 @@
 """Identified aerodynamic model of the Parrot Bebop 2 (rotor and airframe terms).
 
-Equations and coefficients: `shared/reference/plant-model.md`, section "Identified aerodynamic
-model" (S. Sun et al., TU Delft wind-tunnel identification). All quantities in body FRD, SI units.
+Equations and coefficients: docs/plant.md, section "Identified aerodynamics" (S. Sun et al.,
+TU Delft wind-tunnel identification). All quantities in body FRD, SI units.
 Rotor faults (paper §4.3) scale each rotor's thrust, torque, in-plane force and hub moments by its
 effectiveness μ_i.
 """
@@ -23,7 +23,7 @@ AIRFRAME_MIN_AIRSPEED_M_S = 0.01  # below this the airframe terms are zero (dire
 
 @dataclass(frozen=True)
 class AeroCoefficients:
-    """Coefficients of the identified model, in the reference's regressor order."""
+    """Coefficients of the identified model, in the regressor order of docs/plant.md."""
 
     k_ct: tuple[float, ...] = (
         0.0156087, -0.0552037, 0.683737, -2.23867, 3.04876, -1.51514, -0.014453, 0.456642,
@@ -191,7 +191,7 @@ def aero_forces_moments(
     with the identified Ct(α, μ), Cq(α, μ) instead of constant k, λ).
     aero_force/aero_moment: everything else aerodynamic (rotor in-plane forces, hub moments and
     the airframe terms), the paper's F_a, M_a.
-    `model_spin_sign` is SN_i of the identified model (= −s_i, see the reference).
+    `model_spin_sign` is SN_i of the identified model (= −s_i, see docs/plant.md).
     """
     area = math.pi * radius_m * radius_m
     dyn = AIR_DENSITY_KG_M3 * radius_m * radius_m * area  # ρ R² A, times ω² gives thrust / Ct

@@ -3,7 +3,7 @@
 State vector (17): position NED (m) 0:3, velocity NED (m/s) 3:6, attitude quaternion body → NED
 (w, x, y, z) 6:10, body rates FRD (rad/s) 10:13, rotor speeds (rad/s) 13:17.
 
-Equations (plant-model.md "Frames and kinematics", paper Eq. (31)–(32)):
+Equations (docs/plant.md, "Frames" and "Rigid body and rotors"; paper Eq. (31)–(32)):
     Ṗ = V,   m V̇ = m g + L_IB F,   q̇ = ½ q ⊗ (0, Ω),   I Ω̇ = −Ω × (I Ω) + M,
     ω̇_i = (ω_cmd,i − ω_i) / τ   (first-order actuator, paper §4),
 with F, M the sum of rotor, aerodynamic and gyroscopic parts. Inputs (rotor commands, rotor
@@ -185,7 +185,8 @@ def _derivative(
     tau = c.rotor_time_constant_s
     for i in range(4):
         dx[13 + i] = (rotor_cmd[i] - x[13 + i]) / tau
-    # Gyroscopic moment (plant-model.md): Ω × [0, 0, Ip Σ s_i ω_i] + [0, 0, Ip Σ s_i ω̇_i];
+    # Gyroscopic moment (docs/plant.md, "Rigid body and rotors"):
+    # Ω × [0, 0, Ip Σ s_i ω_i] + [0, 0, Ip Σ s_i ω̇_i];
     # a faulted rotor's contribution is scaled by its effectiveness like its other terms.
     h = 0.0
     h_dot = 0.0

@@ -2,7 +2,7 @@
 
 All outputs are the velocity of the air mass in the inertial NED frame (m/s), the quantity the
 aerodynamic model subtracts from the ground velocity: `V_a = L_IBᵀ (V − V_wind)`
-(shared/reference/plant-model.md, "Aerodynamics" inputs and "Gusts").
+(docs/plant.md, "Frames" and "Gusts").
 
 Gusts: the paper's §4.2 "1-cos" gust along inertial x and y with ‖V_w‖∞ = 6 m/s (Fig. 7),
     V(t) = (V_m/2)(1 − cos(2π(t − t0)/T_g))   for t0 ≤ t ≤ t0 + T_g, else 0.
@@ -104,8 +104,8 @@ class GustConfig:
 def paper_gusts(peak_m_s: float = 6.0) -> tuple[GustConfig, GustConfig]:
     """Scenario 2/3 gusts of paper §4.2 (Fig. 7): 1-cos along inertial x (north) and y (east).
 
-    RECONSTRUCTION: the paper gives only ‖V_w‖∞ = 6 m/s, not the timing. plant-model.md ("Gusts",
-    **choice**) places the peaks where the paper's NTSMC errors peak (x at 14.1 s, y at 21.5 s):
+    RECONSTRUCTION: the paper gives only ‖V_w‖∞ = 6 m/s, not the timing. docs/plant.md ("Gusts")
+    places the peaks where the paper's NTSMC errors peak (x at 14.1 s, y at 21.5 s):
     x: t0 = 8 s, T_g = 12 s (peak 14 s); y: t0 = 15.5 s, T_g = 12 s (peak 21.5 s).
     """
     return (

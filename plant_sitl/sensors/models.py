@@ -9,7 +9,7 @@ whole 2 ms step), so:
 - readings are views into the ring (no allocation per step). A `SensorReadings` object is valid
   until the next `sample()`; call `.copy()` to keep it.
 
-Frames (shared/reference/plant-model.md): NED inertial, FRD body, quaternion (w, x, y, z) body →
+Frames (docs/plant.md, "Frames"): NED inertial, FRD body, quaternion (w, x, y, z) body →
 NED, L_IB = quat_to_dcm(q) from sitl_common.rotations (compiled here, not re-implemented).
 """
 

@@ -241,8 +241,9 @@ class GcsPeer(Recording):
     def command_long(self, command: int, *params: float, target_component: int = FC_COMPONENT_ID,
                      timeout_s: float = 2.0, confirmation: int = 0):
         """Send a COMMAND_LONG and return its COMMAND_ACK (from any component: the FC routes
-        the plant's). The reference's bound is 0.5 s; the default timeout leaves slack for a
-        loaded test machine but the FC answers from its socket loop in milliseconds."""
+        the plant's). MAVSDK's bound is 0.5 s (docs/connecting.md, "Commands"); the default
+        timeout leaves slack for a loaded test machine but the FC answers from its socket loop
+        in milliseconds."""
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
         cursor = self.mark()
         self.send(mavlink.MAVLink_command_long_message(FC_SYSTEM_ID, target_component, command, confirmation, *p))
