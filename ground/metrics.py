@@ -3,8 +3,10 @@ the vehicle's true state from plant.mcap, the reference from ground.mcap, the at
 thrust commands and residual perturbations from fc.mcap.
 
 Definitions (docs/results.md):
-- e_p = P − P_r (plant ground truth − trajectory), s_p = e_p + Λ_tr sig(ė_p)^γ_tr with Table 2's
-  Λ_tr = diag(2, 2, 1), γ_tr = 7/5 (the run's parameters if they were changed);
+- e_p = P − P_r (plant ground truth − trajectory), s_p = e_p + Λ_tr sig(ė_p)^γ_tr (Eq. (3), the
+  FC's own `fc.smc.surface` kernel) with the gains the FC flew with, read from fc.mcap (its
+  parameter snapshot at start and every change after); a log without them is an error, never a
+  silent fall-back to Table 2;
 - max ‖e_p‖ for t ≥ 5.9 s and max ‖s_p‖ for t ≥ 2.2 s (the paper's §4.1 statements); per axis
   max |e_i| for t ≥ 5.9 s and max |s_i| for t ≥ 2.2 s;
 - crash: the plant's ground-contact crash detector;
@@ -28,16 +30,56 @@ from pathlib import Path
 
 import numpy as np
 
-from sitl_common.jit import jit
 
-from fc.quadrotor.cascade_config import ROTATIONAL_TABLE2, TRANSLATIONAL_TABLE2
-from sitl_common.airframe import BEBOP2
 from fc.log import OUTPUT_CODES
+from fc.quadrotor.euler_kinematics import euler_rates
+from fc.smc.surface import sliding_variable_kernel
+from sitl_common.airframe import BEBOP2
 from sitl_common.mcap_log import LogFile
 from sitl_common.rotations import wrap_pi  # works on arrays too
 
 SRO_RECOVERED = 0.03  # the paper's ‖s_ro‖ bound after faults (§4.4)
 INNER_SETTLE_S = 1.5  # the paper's recovery window after each fault (§4.3)
+
+
+@dataclass(frozen=True)
+class LoopGainsInForce:
+    """One loop's surface gains of Eq. (3) at each step of a run, as the FC used them: (n, k)."""
+
+    lambda_: np.ndarray
+    gamma: np.ndarray
+
+
+# The FC parameters holding each loop's Eq. (3) gains, per channel (docs/parameters.md).
+_SURFACE_PARAMS = {"translational": ("TR", "XYZ"), "rotational": ("RO", "RPYT")}
+
+
+def logged_surface_gains(fc_log: LogFile, times_us: np.ndarray, loop: str) -> LoopGainsInForce:
+    """Λ and γ of `loop` at each of `times_us`, from the FC's log: the parameter snapshot it
+    wrote at start (metadata "parameters") and every change on /fc/params after (in force from
+    its log time on). Raises ValueError when the log does not hold them: metrics computed with
+    assumed gains would hide a logging bug."""
+    prefix, axes = _SURFACE_PARAMS[loop]
+    names = [f"{prefix}_{kind}_{a}" for kind in ("LAM", "GAM") for a in axes]
+    snapshot = fc_log.metadata.get("parameters")
+    if snapshot is None:
+        raise ValueError(f"{fc_log.path}: no parameter snapshot (metadata 'parameters'): the FC's gains are unknown")
+    missing = [n for n in names if n not in snapshot]
+    if missing:
+        raise ValueError(f"{fc_log.path}: the parameter snapshot lacks {', '.join(missing)}")
+    values = np.empty((len(times_us), len(names)))
+    values[:] = [float(snapshot[n]) for n in names]
+    for t_ns, change in fc_log.topic_messages("/fc/params"):
+        if change.get("name") in names and change.get("accepted", True) and change.get("value") is not None:
+            values[times_us >= t_ns // 1000, names.index(change["name"])] = float(change["value"])
+    k = len(axes)
+    return LoopGainsInForce(np.ascontiguousarray(values[:, :k]), np.ascontiguousarray(values[:, k:]))
+
+
+def surface(e: np.ndarray, e_dot: np.ndarray, gains: LoopGainsInForce) -> np.ndarray:
+    """Eq. (3), s = e + Λ sig(ė)^γ, row by row with the gains in force: the FC's kernel."""
+    return sliding_variable_kernel(np.ascontiguousarray(e, dtype=np.float64),
+                                   np.ascontiguousarray(e_dot, dtype=np.float64), gains.lambda_, gains.gamma)
 
 
 @dataclass
@@ -64,6 +106,8 @@ class RunData:
     eps_outer: np.ndarray  # (n, 3)
     eps_inner: np.ndarray  # (n, 4)
     s_inner_fc: np.ndarray  # (n, 4) the FC's own s_ro (for the figures)
+    outer_gains: LoopGainsInForce  # Λ_tr, γ_tr at each step
+    inner_gains: LoopGainsInForce  # Λ_ro, γ_ro at each step
     run: dict
 
 
@@ -132,30 +176,16 @@ def load_run(run_dir: Path) -> RunData:
         thrust_per_mass_r=fc_column("conversion.thrust_per_mass_r", 1)[:, 0],
         rotor_cmd=fc_column("allocation.rotor_speed", 4),
         eps_outer=fc_column("outer.epsilon", 3), eps_inner=fc_column("inner.epsilon", 4),
-        s_inner_fc=fc_column("inner.s", 4), run=run,
+        s_inner_fc=fc_column("inner.s", 4),
+        outer_gains=logged_surface_gains(fc_log, times, "translational"),
+        inner_gains=logged_surface_gains(fc_log, times, "rotational"), run=run,
     )
 
 
-def _sig(x: np.ndarray, a) -> np.ndarray:
-    return np.sign(x) * np.abs(x) ** a
-
-
 def outer_sliding_variable(d: RunData) -> np.ndarray:
-    """s_p = e + λ·sig(ė)^γ (paper Eq. (3)) of the outer loop from the true position and
-    velocity against the reference, with the run's gains; (n, 3)."""
-    lam, gam = _gains(d.run, "tr")
-    return (d.position - d.ref_p) + lam * _sig(d.velocity - d.ref_v, gam)
-
-
-def _gains(run: dict, loop: str):
-    params = run.get("fc_params", {})
-    if loop == "tr":
-        lam = [params.get(f"TR_LAM_{a}", v) for a, v in zip("XYZ", TRANSLATIONAL_TABLE2["lambda_"])]
-        gam = [params.get(f"TR_GAM_{a}", v) for a, v in zip("XYZ", TRANSLATIONAL_TABLE2["gamma"])]
-    else:
-        lam = [params.get(f"RO_LAM_{a}", v) for a, v in zip("RPYT", ROTATIONAL_TABLE2["lambda_"])]
-        gam = [params.get(f"RO_GAM_{a}", v) for a, v in zip("RPYT", ROTATIONAL_TABLE2["gamma"])]
-    return np.array(lam), np.array(gam)
+    """s_p = e + Λ sig(ė)^γ (paper Eq. (3)) of the outer loop from the true position and
+    velocity against the reference, with the gains the FC flew with; (n, 3)."""
+    return surface(d.position - d.ref_p, d.velocity - d.ref_v, d.outer_gains)
 
 
 def _max_after(t: np.ndarray, x: np.ndarray, t0: float, t1: float = math.inf) -> float:
@@ -213,10 +243,9 @@ def compute_metrics(run_dir: Path) -> dict:
     e4 = np.cumsum(e4_dot) * dt
     eta_dot = np.empty((len(t), 3))
     euler_rates(np.ascontiguousarray(d.euler), np.ascontiguousarray(d.rate), eta_dot)
-    lam_ro, gam_ro = _gains(run, "ro")
     e_ro = np.column_stack([eta_err_c, e4])
     e_ro_dot = np.column_stack([eta_dot - d.eta_c_dot, e4_dot])
-    s_ro = e_ro + lam_ro * _sig(e_ro_dot, gam_ro)
+    s_ro = surface(e_ro, e_ro_dot, d.inner_gains)
     s_ro_norm = np.linalg.norm(s_ro, axis=1)
     faults = sorted({f["time_s"] for f in run.get("faults", [])})
     per_fault = []
@@ -264,21 +293,6 @@ def compute_metrics(run_dir: Path) -> dict:
         "max_wind_m_s": float(np.nanmax(np.abs(d.wind))) if len(t) else math.nan,
         "steps": int(len(t)),
     })
-
-
-@jit
-def euler_rates(euler: np.ndarray, rate: np.ndarray, out: np.ndarray) -> None:
-    """η̇ = W(η) Ω for every row (ZYX Euler angles, body rates); NaN where an angle is not finite."""
-    for k in range(euler.shape[0]):
-        phi, theta = euler[k, 0], euler[k, 1]
-        if not (math.isfinite(phi) and math.isfinite(theta)):
-            out[k, 0] = out[k, 1] = out[k, 2] = math.nan
-            continue
-        sp, cp, tt, ct = math.sin(phi), math.cos(phi), math.tan(theta), math.cos(theta)
-        p, q, r = rate[k, 0], rate[k, 1], rate[k, 2]
-        out[k, 0] = p + sp * tt * q + cp * tt * r
-        out[k, 1] = cp * q - sp * r
-        out[k, 2] = (sp * q + cp * r) / ct
 
 
 def _argmax_time(t, x, t0, t1):

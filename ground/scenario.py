@@ -18,6 +18,13 @@
     FC_ALLOC = 0
     [paper]                                # the paper's values, for the table
     intsmc = { max_ep_after_5p9_m = 0.058 }
+
+A scenario may extend another and say only what differs (`extends = "scenario3"`: a shipped name,
+or a path relative to the file). Tables merge key by key, recursively; arrays (gusts, faults,
+controllers) and values replace the base's; `name` is never inherited (it defaults to the file's
+stem). `[paper]` goes by controller: the scenario's own entry for a controller replaces the base's,
+and the base's entries for controllers the scenario does not fly are dropped (the paper's
+numbers belong to the controllers it reported them for).
 """
 
 from __future__ import annotations
@@ -88,15 +95,51 @@ class Scenario:
             raise ValueError("[trajectory] needs kind = spiral | hover | circle | figure8 | waypoints | csv")
 
 
-def load_scenario(name_or_path: str) -> Scenario:
-    """A shipped scenario by name (ground/scenarios/<name>.toml) or a TOML file by path."""
+def _scenario_path(name_or_path: str, relative_to: Path | None = None) -> Path:
     path = Path(name_or_path)
     if not path.suffix:
         path = SCENARIO_DIR / f"{name_or_path}.toml"
+    elif relative_to is not None and not path.is_absolute():
+        path = relative_to.parent / path
     if not path.exists():
         known = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
         raise ConfigError(f"unknown scenario {name_or_path!r} (shipped: {known}; or give a .toml path)")
+    return path
+
+
+def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """Tables merged key by key (recursively); anything else in `override` replaces the base's."""
+    out = dict(base)
+    for key, value in override.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def _resolved_data(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """The file's table with its `extends` chain applied (see the module docstring)."""
+    if path.resolve() in chain:
+        raise ConfigError(f"{path}: extends itself through {' → '.join(p.name for p in chain)}")
     data = load_toml(path)
+    parent = data.pop("extends", None)
+    if parent is None:
+        return data
+    if not isinstance(parent, str):
+        raise ConfigError(f"{path}: extends must be a scenario name or a path")
+    base = _resolved_data(_scenario_path(parent, path), chain + (path.resolve(),))
+    base.pop("name", None)
+    base_paper = base.pop("paper", {})
+    merged = _merge(base, data)
+    controllers = merged.get("controllers", ())
+    if isinstance(base_paper, dict) and isinstance(data.get("paper", {}), dict):
+        inherited = {c: v for c, v in base_paper.items() if c in controllers}
+        merged["paper"] = {**inherited, **data.get("paper", {})}
+    return merged
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """A shipped scenario by name (ground/scenarios/<name>.toml) or a TOML file by path."""
+    path = _scenario_path(name_or_path)
+    data = _resolved_data(path)
     for key in ("trajectory", "fc_params", "paper"):
         if key in data and not isinstance(data[key], dict):
             raise ConfigError(f"{path}: [{key}] must be a table")

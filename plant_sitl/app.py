@@ -8,7 +8,7 @@ import selectors
 import sys
 from pathlib import Path
 
-from plant_sitl.bridge.clock import run_lockstep, run_realtime
+from plant_sitl.bridge.clock import ClockCounters, run_lockstep, run_realtime
 from plant_sitl.bridge.fast_step import FastStep
 from plant_sitl.bridge.mavlink_bridge import ActuatorCommand, PlantBridge
 from plant_sitl.config import PlantConfig, StartConfig
@@ -59,8 +59,9 @@ class PlantProcess:
         self.quiet = quiet
         self.bridge = PlantBridge(self.sim, self.notify)
         self.peer: tuple[str, int] | None = None
-        self.resends = 0
-        self.overruns = 0
+        self.counters = ClockCounters()
+        # One datagram or None (the clock's receive: the endpoint's own method, no extra call per poll).
+        self.receive = self.endpoint.receive_raw
         self.sim.on_event = self._on_event
         # The lockstep loop's compiled step (bridge/fast_step.py); None: every step in Python.
         self.fast_step: FastStep | None = FastStep(self) if config.clock.fast_step else None
@@ -80,6 +81,29 @@ class PlantProcess:
         if self.log is not None:
             self.log.event(applied)
         self.notify("info", f"t = {applied.time_s:.3f} s: {applied.event.describe()}")
+
+    # ------------------------------------------------------------------ what the clock sees (bridge/clock.py)
+    @property
+    def step_index(self) -> int:
+        return self.sim.step_index
+
+    @property
+    def time_us(self) -> int:
+        return self.sim.time_us
+
+    @property
+    def period_s(self) -> float:
+        return self.sim.period_s
+
+    @property
+    def armed(self) -> bool:
+        return self.sim.armed
+
+    def fileno(self) -> int:
+        return self.endpoint.sock.fileno()
+
+    def stop_rotors(self) -> None:
+        self.sim.stop_rotors()
 
     # ------------------------------------------------------------------ I/O
     def send_to_peer(self, data: bytes) -> None:
@@ -171,10 +195,9 @@ class PlantProcess:
 
     def run(self, duration_s: float | None) -> None:
         end_step = None if duration_s is None or not math.isfinite(duration_s) else round(duration_s / self.sim.period_s)
-        if self.sim.config.clock.mode == "lockstep":
-            run_lockstep(self, end_step)
-        else:
-            run_realtime(self, end_step)
+        clock = self.sim.config.clock
+        run = run_lockstep if clock.mode == "lockstep" else run_realtime
+        run(self, clock, end_step, self.counters)
 
     def close(self) -> None:
         if self.log is not None:

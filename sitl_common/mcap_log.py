@@ -1079,6 +1079,20 @@ class LogFile:
         ids = [cid for cid, c in self.channels.items() if c.topic == topic]
         return self._index[np.isin(self._index[:, 1], ids), 2].copy()
 
+    def topic_messages(self, topic: str) -> list[tuple[int, dict[str, Any]]]:
+        """(log time ns, message as a dict) of one topic in file order; a topic the file does not
+        have gives an empty list (its absence is the caller's to judge)."""
+        if topic not in self.topics():
+            return []
+        ids, rows = self._rows(topic)
+        out = []
+        for (cid, t_ns), payload in zip(rows[:, 1:3].tolist(), self._payloads(rows)):
+            info = self.channels[cid]
+            message = (self._layout(cid, payload).to_dict(payload) if info.message_encoding == ROS1_MESSAGE_ENCODING
+                       else json.loads(payload))
+            out.append((t_ns, message))
+        return out
+
     def messages(self) -> Iterator[tuple[str, int, dict[str, Any]]]:
         """(topic, log time ns, message as a dict) in file order. ROS 1 payloads become nested
         dicts; NaN floats come back as None in both encodings."""

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ground.trajectories import Hover, Spiral
-from ground.inprocess import SCENARIO3_FAULTS, fly, preset
+from harness.inprocess import SCENARIO3_FAULTS, fly, preset
 
 
 def test_hover_hold_is_still_within_millimetres():

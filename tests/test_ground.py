@@ -50,8 +50,18 @@ def test_short_scenario_flies_and_writes_everything(short_runs):
     results = json.loads((run / "results.json").read_text())
     assert results["crashed"] is False
     assert results["steps"] == 1501  # 0 … 3 s at 500 Hz, from the logs
-    # The vehicle converges from its 0.87 m initial error despite the gust and the fault.
-    assert results["outer"]["max_sp_m"] > 0.5
+    # The vehicle converges from its 0.87 m initial error despite the 3 m/s gust and the rotor
+    # fault at 1.5 s: over the last 0.5 s the position error stays below a sixth of where it
+    # started (the surface of Eq. (3) reached, e decays on it; the paper's full Scenario 3 holds
+    # ‖e_p‖ ≤ 0.059 m after its transient).
+    import numpy as np
+
+    from ground.metrics import load_run
+
+    d = load_run(run)
+    e_norm = np.linalg.norm(d.position - d.ref_p, axis=1)
+    assert e_norm[0] == pytest.approx(np.linalg.norm([0.5, 0.5, 0.5]), abs=0.01)
+    assert e_norm[d.t >= 2.5].max() < e_norm[0] / 6
     assert results["max_wind_m_s"] == pytest.approx(3.0, abs=1e-3)
     # The setpoint stream keeps arriving to the last step (the FC judges offboard loss by arrivals).
     texts = [m["message"] for _, m in read_topic(run / "fc.mcap", "/fc/log")]

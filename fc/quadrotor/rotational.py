@@ -22,40 +22,12 @@ import numpy as np
 from fc.estimation.incremental import IncrementalTerms
 from fc.jit import jit, wrap_pi
 from fc.quadrotor.controller_model import ControllerModel, f2_bar_kernel
+from fc.quadrotor.euler_kinematics import euler_rate_matrix_and_derivative, matvec_add
 from fc.smc import INTSMCOutput, NTSMCOutput, SlidingModeGains
 from fc.smc.intsmc import intsmc_kernel
 from fc.smc.ntsmc import ntsmc_kernel
 from fc.smc.virtual_control import residual_perturbation_into
 from fc.state import Estimate
-
-
-@jit
-def euler_rate_matrix_and_derivative(roll, pitch, roll_rate, pitch_rate, e_out, e_dot_out):
-    """E(η) of Eq. (32a) and its time derivative Ė = ∂E/∂φ φ̇ + ∂E/∂θ θ̇ (both 3 × 3)."""
-    sr, cr = math.sin(roll), math.cos(roll)
-    sp, cp = math.sin(pitch), math.cos(pitch)
-    tp = sp / cp
-    sec2 = 1.0 / (cp * cp)
-    e_out[0, 0], e_out[0, 1], e_out[0, 2] = 1.0, sr * tp, cr * tp
-    e_out[1, 0], e_out[1, 1], e_out[1, 2] = 0.0, cr, -sr
-    e_out[2, 0], e_out[2, 1], e_out[2, 2] = 0.0, sr / cp, cr / cp
-    e_dot_out[0, 0] = 0.0
-    e_dot_out[0, 1] = cr * tp * roll_rate + sr * sec2 * pitch_rate
-    e_dot_out[0, 2] = -sr * tp * roll_rate + cr * sec2 * pitch_rate
-    e_dot_out[1, 0] = 0.0
-    e_dot_out[1, 1] = -sr * roll_rate
-    e_dot_out[1, 2] = -cr * roll_rate
-    e_dot_out[2, 0] = 0.0
-    e_dot_out[2, 1] = cr / cp * roll_rate + sr * sp * sec2 * pitch_rate
-    e_dot_out[2, 2] = -sr / cp * roll_rate + cr * sp * sec2 * pitch_rate
-
-
-@jit
-def _matvec_add(m, x, offset, out):
-    """out = offset + m x (3 × 3, 3-vectors); `offset` None means zero."""
-    for i in range(3):
-        total = m[i, 0] * x[0] + m[i, 1] * x[1] + m[i, 2] * x[2]
-        out[i] = total if offset is None else offset[i] + total
 
 
 @jit
@@ -69,9 +41,9 @@ def inner_loop_signals(euler, rate, rate_dot_raw, rate_dot_0, eta_c, eta_c_dot, 
     ÿ0 = [Ė Ω + E Ω̇0; (T/m)0] (filtered)."""
     roll, pitch = euler[0], euler[1]
     euler_rate_matrix_and_derivative(roll, pitch, 0.0, 0.0, e_mat, e_dot_mat)
-    _matvec_add(e_mat, rate, None, eta_dot)
+    matvec_add(e_mat, rate, None, eta_dot)
     euler_rate_matrix_and_derivative(roll, pitch, eta_dot[0], eta_dot[1], e_mat, e_dot_mat)
-    _matvec_add(e_dot_mat, rate, None, drift)
+    matvec_add(e_dot_mat, rate, None, drift)
     e[0] = roll - eta_c[0]
     e[1] = pitch - eta_c[1]
     e[2] = wrap_pi(euler[2] - eta_c[2])
@@ -81,10 +53,10 @@ def inner_loop_signals(euler, rate, rate_dot_raw, rate_dot_0, eta_c, eta_c_dot, 
         y_r_ddot[i] = eta_c_ddot[i]
     e_dot[3] = thrust_rate_error
     y_r_ddot[3] = thrust_per_mass_ref
-    _matvec_add(e_mat, rate_dot_raw, drift, y_ddot_measured)
+    matvec_add(e_mat, rate_dot_raw, drift, y_ddot_measured)
     y_ddot_measured[3] = thrust_per_mass
     if rate_dot_0 is not None:
-        _matvec_add(e_mat, rate_dot_0, drift, y_ddot_0)
+        matvec_add(e_mat, rate_dot_0, drift, y_ddot_0)
         y_ddot_0[3] = thrust_per_mass_0
 
 

@@ -18,36 +18,71 @@ from __future__ import annotations
 import gc
 import selectors
 import time
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
+from typing import Protocol
 
-if TYPE_CHECKING:
-    from plant_sitl.app import PlantProcess
+from plant_sitl.config import ClockConfig
 
 
 class PeerTimeout(Exception):
     """Lockstep: the FC did not answer within peer_timeout_s."""
 
 
-def run_lockstep(proc: "PlantProcess", end_step: int | None) -> None:
-    sim = proc.sim
-    clock = sim.config.clock
+@dataclass
+class ClockCounters:
+    """What the clock counts about the link (the plant process reports them)."""
+
+    resends: int = 0  # lockstep: sensor datagrams sent again after resend_after_s without an answer
+    overruns: int = 0  # realtime: ticks more than 0.1 s late (the backlog was dropped)
+
+
+class SteppedPlant(Protocol):
+    """What the clocks need of the plant process: one step at a time, one UDP endpoint, one peer.
+    (`plant_sitl.app.PlantProcess` is the implementation; the clock never reaches past this.)"""
+
+    peer: tuple[str, int] | None
+
+    @property
+    def step_index(self) -> int: ...
+    @property
+    def time_us(self) -> int: ...
+    @property
+    def period_s(self) -> float: ...
+    @property
+    def armed(self) -> bool: ...
+    def fileno(self) -> int: ...  # the socket to wait on
+    def receive(self) -> tuple[bytes, tuple[str, int]] | None: ...  # one datagram, or None
+    def wait_for_peer(self, selector: selectors.BaseSelector) -> None: ...
+    def sensor_datagram(self) -> bytes: ...
+    def send_to_peer(self, data: bytes) -> None: ...
+    def after_send(self) -> None: ...
+    def take_answer(self, data: bytes, target_us: int, want_next: bool = True) -> bytes | None: ...
+    def handle(self, data: bytes, sender: tuple[str, int]) -> list: ...
+    def drain(self) -> list: ...
+    def apply_actuators(self, command) -> None: ...
+    def advance(self) -> None: ...
+    def stop_rotors(self) -> None: ...
+    def notify(self, level: str, text: str) -> None: ...
+
+
+def run_lockstep(proc: SteppedPlant, clock: ClockConfig, end_step: int | None, counters: ClockCounters) -> None:
     selector = selectors.DefaultSelector()
-    selector.register(proc.endpoint.sock, selectors.EVENT_READ)
+    selector.register(proc.fileno(), selectors.EVENT_READ)
     proc.wait_for_peer(selector)
     spin_s = clock.spin_s
     resend_after_s = clock.resend_after_s
     peer_timeout_s = clock.peer_timeout_s
-    receive = proc.endpoint.receive_raw
+    receive = proc.receive
     perf_counter = time.perf_counter
     datagram = proc.sensor_datagram()
     # Everything allocated so far is permanent: keep the garbage collector's full passes off it
     # (one every few seconds would stall a step by milliseconds).
     gc.freeze()
-    while end_step is None or sim.step_index < end_step:
+    while end_step is None or proc.step_index < end_step:
         proc.send_to_peer(datagram)
         proc.after_send()  # the log's encoding, while the flight controller computes
-        target = sim.time_us
-        want_next = end_step is None or sim.step_index + 1 < end_step
+        target = proc.time_us
+        want_next = end_step is None or proc.step_index + 1 < end_step
         silent_since = time.monotonic()
         last_send = silent_since
         spin_until = perf_counter() + spin_s if spin_s > 0.0 else 0.0
@@ -78,22 +113,20 @@ def run_lockstep(proc: "PlantProcess", end_step: int | None) -> None:
                 if peer_timeout_s and now - silent_since > peer_timeout_s:
                     raise PeerTimeout(f"no answer to step at t = {target} µs for {peer_timeout_s} s")
                 if now - last_send >= resend_after_s:
-                    proc.resends += 1
+                    counters.resends += 1
                     proc.send_to_peer(datagram)
                     last_send = now
         datagram = next_datagram
 
 
-def run_realtime(proc: "PlantProcess", end_step: int | None) -> None:
-    sim = proc.sim
-    clock = sim.config.clock
+def run_realtime(proc: SteppedPlant, clock: ClockConfig, end_step: int | None, counters: ClockCounters) -> None:
     selector = selectors.DefaultSelector()
-    selector.register(proc.endpoint.sock, selectors.EVENT_READ)
-    wall_period = sim.period_s / clock.speed_factor
+    selector.register(proc.fileno(), selectors.EVENT_READ)
+    wall_period = proc.period_s / clock.speed_factor
     next_tick = time.monotonic()
     last_command_step = None
-    hold_steps = max(1, round(clock.command_hold_s / sim.period_s))
-    while end_step is None or sim.step_index < end_step:
+    hold_steps = max(1, round(clock.command_hold_s / proc.period_s))
+    while end_step is None or proc.step_index < end_step:
         if proc.peer is not None:
             proc.send_to_peer(proc.sensor_datagram())
         proc.after_send()
@@ -108,12 +141,12 @@ def run_realtime(proc: "PlantProcess", end_step: int | None) -> None:
             selector.select(timeout=remaining)
         now = time.monotonic()
         if now - next_tick > 0.1:
-            proc.overruns += 1
+            counters.overruns += 1
             next_tick = now  # fell behind: do not burst to catch up
         if latest is not None:
             proc.apply_actuators(latest)
-            last_command_step = sim.step_index
-        elif last_command_step is not None and sim.step_index - last_command_step > hold_steps and sim.armed:
-            sim.stop_rotors()
+            last_command_step = proc.step_index
+        elif last_command_step is not None and proc.step_index - last_command_step > hold_steps and proc.armed:
+            proc.stop_rotors()
             proc.notify("warning", f"no actuator command for {clock.command_hold_s} s: rotors stopped")
         proc.advance()

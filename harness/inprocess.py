@@ -1,6 +1,6 @@
 """The plant's simulator and the FC's estimator + cascade coupled in one process, step by step,
 with the same data path as over MAVLink minus the sockets and the MAVLink float32 rounding:
-for control-law tests and quick studies (`python -m ground.inprocess` runs the ablations of
+for control-law tests and quick studies (`python -m harness.inprocess` runs the ablations of
 docs/controller.md). The scenarios themselves fly the three-process stack (`ground scenario`)."""
 
 from __future__ import annotations
