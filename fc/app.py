@@ -22,13 +22,14 @@ from pathlib import Path
 import numpy as np
 
 from fc.estimation.estimator import Estimator
+from fc.links.param_protocol import ParamProtocol
 from fc.links.plant_link import PlantLink
 from fc.links.udp_link import Link, LinkConfig, MavlinkPort
 from fc import fast_step as fc_fast
 from fc.log import OUTPUT_CODES, SIGNALS, FcLog, message_fields
+from fc.params.store import ParameterStore
 from fc.quadrotor.cascade import DIAGNOSTICS, Cascade
 from fc.state import Estimate, Reference
-from fc.vehicle.params import ParameterStore, ParamProtocol
 from fc.vehicle.vehicle import Vehicle, commander_config
 from sitl_common.airframe import BEBOP2, Airframe
 from sitl_common.config_io import to_dict

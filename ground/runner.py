@@ -83,7 +83,7 @@ def run_scenario(scenario: Scenario, controller: str, run_dir: Path, *, duration
         link = GroundLink(endpoint=endpoint)
         log = GroundLog(run_dir / "ground.mcap")
         log.metadata("run", {"json": json.dumps(run_info)})
-        from fc.vehicle.params import PARAMETERS
+        from fc.params.table import PARAMETERS
 
         loss_timeout_s = params.get("COM_OF_LOSS_T", next(p.default for p in PARAMETERS if p.name == "COM_OF_LOSS_T"))
         session = ScriptedSession(link, trajectory, duration, CONTROL_PERIOD_S, log, progress,

@@ -29,7 +29,7 @@ import pytest
 from mcap.reader import make_reader
 from pymavlink import mavutil
 
-from fc.vehicle.params import PARAMETERS
+from fc.params.table import PARAMETERS
 from sitl_common.mavlink_io import mavlink
 from sitl_common.mcap_log import is_finished, read_topic
 from sitl_common.sim_protocol import PLANT_COMPONENT_ID

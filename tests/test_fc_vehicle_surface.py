@@ -1,5 +1,6 @@
-"""The FC's MAVLink vehicle surface (fc/vehicle/{params,modes,telemetry,mission}.py), checked
-as a peer sees it: every message is encoded with one codec and decoded with another."""
+"""The FC's MAVLink vehicle surface (fc/params/, fc/links/{param,mission}_protocol.py,
+fc/vehicle/{modes,telemetry}.py), checked as a peer sees it: every message is encoded with one
+codec and decoded with another."""
 
 from __future__ import annotations
 
@@ -10,20 +11,22 @@ import struct
 import numpy as np
 import pytest
 
+from fc.links.mission_protocol import MissionProtocol
+from fc.links.param_protocol import ParamProtocol
+from fc.params.doc import PARAMETERS_DOC, parameters_markdown
+from fc.params.spec import INT_PARAM_MAX, INT_PARAM_MIN
+from fc.params.store import ParameterStore
+from fc.params.table import PARAMETERS
 from fc.quadrotor.cascade_config import CascadeConfig, LoopGains
 from fc.state import Estimate
 from fc.vehicle import (
     CAPABILITIES,
     NORMAL_PROFILE,
-    PARAMETERS,
     FlightMode,
     GlobalOrigin,
     GpsReport,
     Health,
     HomePosition,
-    MissionProtocol,
-    ParameterStore,
-    ParamProtocol,
     PX4Mode,
     SensorHealth,
     TelemetryScheduler,
@@ -34,10 +37,8 @@ from fc.vehicle import (
     encode_custom_mode,
     mode_from_do_set_mode,
     mode_from_set_mode,
-    parameters_markdown,
     sensor_health,
 )
-from fc.vehicle.params import INT_PARAM_MAX, INT_PARAM_MIN, PARAMETERS_DOC
 from pymavlink import mavutil
 from sitl_common.mavlink_io import make_codec, mavlink
 from sitl_common.sim_protocol import FC_COMPONENT_ID, PLANT_COMPONENT_ID, SYSTEM_ID
@@ -544,7 +545,7 @@ def test_group_consistency_rejects_what_cascade_config_rejects():
 
 def test_parameters_doc_is_up_to_date():
     assert PARAMETERS_DOC.read_text(encoding="utf-8") == parameters_markdown(), \
-        "docs/parameters.md is stale: run python -m fc.vehicle.params"
+        "docs/parameters.md is stale: run python -m fc.params.doc"
     for spec in PARAMETERS:
         assert f"`{spec.name}`" in parameters_markdown()
 

@@ -331,7 +331,7 @@ def test_the_ground_setpoint_stream_is_what_pymavlink_packs():
 def test_the_fc_takes_a_setpoint_datagram_as_it_takes_each_setpoint():
     from fc.estimation.estimator import Estimator
     from fc.links.udp_link import Link, LinkConfig, MavlinkPort
-    from fc.vehicle.params import ParameterStore
+    from fc.params.store import ParameterStore
     from fc.vehicle.vehicle import Vehicle
 
     rng = random.Random(8)

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from fc.vehicle.params import PARAMETERS
+from fc.params.table import PARAMETERS
 from tests.support.processes import Stack, free_udp_port
 
 SQUARE_SIDE_M = 2.0

@@ -1,6 +1,7 @@
 """Configuration of the paper's cascade (§3.2, Table 2): which law, its gains, the controllers'
 model uncertainty, and the implementation choices the paper is silent on (each documented in
-docs/controller.md). The FC's parameters (fc/vehicle/params.py) map onto this one-to-one.
+docs/controller.md). The FC's parameters (fc/params/specs/) map onto this one-to-one
+(fc/params/cascade.py).
 """
 
 from __future__ import annotations

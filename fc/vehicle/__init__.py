@@ -1,8 +1,8 @@
 """The FC's MAVLink vehicle surface, the parts that make QGroundControl, MAVSDK, MAVProxy and
-pymavlink treat it as PX4: parameters, PX4 custom modes, telemetry, the (empty) mission
-protocol. No sockets and no loop here: every handler returns pymavlink messages to send."""
+pymavlink treat it as PX4: PX4 custom modes and telemetry (the parameters are fc/params/, the
+parameter and mission protocols fc/links/). No sockets and no loop here: every handler returns
+pymavlink messages to send."""
 
-from fc.vehicle.mission import MISSION_TYPES, MissionProtocol, mission_current
 from fc.vehicle.modes import (
     FlightMode,
     PX4AutoSubMode,
@@ -13,21 +13,6 @@ from fc.vehicle.modes import (
     encode_custom_mode,
     mode_from_do_set_mode,
     mode_from_set_mode,
-)
-from fc.vehicle.params import (
-    CASCADE_PARAM_NAMES,
-    PARAMETERS,
-    ParameterStore,
-    ParamProtocol,
-    ParamSpec,
-    ParamValueError,
-    SetResult,
-    cascade_config_from_values,
-    decode_param_set_value,
-    encode_param_value,
-    parameters_markdown,
-    values_from_cascade_config,
-    write_parameters_doc,
 )
 from fc.vehicle.telemetry import (
     BUILDERS,
@@ -59,7 +44,6 @@ from fc.vehicle.telemetry import (
 __all__ = [
     "BUILDERS",
     "CAPABILITIES",
-    "CASCADE_PARAM_NAMES",
     "CommandOutcome",
     "FlightMode",
     "GlobalOrigin",
@@ -67,22 +51,14 @@ __all__ = [
     "Health",
     "HealthTimeouts",
     "HomePosition",
-    "MISSION_TYPES",
-    "MissionProtocol",
     "NORMAL_PROFILE",
     "ONBOARD_PROFILE",
-    "PARAMETERS",
     "PX4AutoSubMode",
     "PX4MainMode",
     "PX4Mode",
     "PX4PosctlSubMode",
-    "ParamProtocol",
-    "ParamSpec",
-    "ParamValueError",
-    "ParameterStore",
     "SUPPORTED_MESSAGES",
     "SensorHealth",
-    "SetResult",
     "StreamProfile",
     "TELEMETRY_COMMANDS",
     "TelemetryScheduler",
@@ -91,19 +67,12 @@ __all__ = [
     "autopilot_version",
     "base_mode",
     "build_message",
-    "cascade_config_from_values",
     "decode_custom_mode",
-    "decode_param_set_value",
     "encode_custom_mode",
-    "encode_param_value",
     "heartbeat",
-    "mission_current",
     "mode_from_do_set_mode",
     "mode_from_set_mode",
-    "parameters_markdown",
     "sensor_health",
     "sys_status",
     "system_status",
-    "values_from_cascade_config",
-    "write_parameters_doc",
 ]

@@ -41,8 +41,9 @@ _M = mavlink
 # SET_ACTUATOR_TARGET, FLIGHT_TERMINATION: not honoured here, so not claimed. FTP in
 # particular must stay off: QGC and MAVProxy would try to download parameters over MAVLink FTP.
 # PARAM_FLOAT is left off too: some tools read it as "C-cast encoding" (it predates the
-# BYTEWISE/C_CAST pair). MISSION_FENCE and MISSION_RALLY are honoured (empty, see mission.py);
-# QGC only asks for fence and rally points when they are set (GeoFenceManager::supported).
+# BYTEWISE/C_CAST pair). MISSION_FENCE and MISSION_RALLY are honoured (empty, see
+# fc/links/mission_protocol.py); QGC only asks for fence and rally points when they are set
+# (GeoFenceManager::supported).
 CAPABILITIES = (
     _M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
     | _M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT

@@ -18,12 +18,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from fc.estimation.estimator import Estimator
+from fc.links.mission_protocol import MissionProtocol
+from fc.params.store import ParameterStore
 from fc.quadrotor.cascade import Cascade
 from fc.state import Reference
 from fc.vehicle.commander import Commander, CommanderConfig, OutputMode, Severity
-from fc.vehicle.mission import MissionProtocol
 from fc.vehicle.modes import FlightMode, mode_from_do_set_mode, mode_from_set_mode
-from fc.vehicle.params import ParameterStore
 from fc.links.udp_link import SET_POSITION_TARGET_LOCAL_NED
 from fc.vehicle.setpoints import (
     KIND_CODES,
