@@ -12,6 +12,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import os
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -63,11 +64,14 @@ def outcome_text(results: dict, timing: dict) -> str:
 
 def fly_batch(flights: list[Flight], *, jobs: int = 1, figures: bool = True,
               comparisons: tuple[Comparison, ...] = (), options: StackOptions = StackOptions(),
-              board: ProgressBoard | None = None) -> list[FlightOutcome]:
+              board: ProgressBoard | None = None,
+              on_done: Callable[[FlightOutcome], None] | None = None) -> list[FlightOutcome]:
     """Fly every flight (at most `jobs` at once), write each one's results.json and figures,
     then the comparisons whose runs all succeeded. Returns the outcomes in the flights' order;
-    a failed flight has `error` set and does not stop the others. Ctrl-C (KeyboardInterrupt)
-    cancels the flights in the air, waits for their processes to end, and re-raises."""
+    a failed flight has `error` set and does not stop the others. `on_done(outcome)` is called
+    from the flight's thread as soon as its results (or its error) are known, before figures
+    (a sweep records the point and may delete its logs). Ctrl-C (KeyboardInterrupt) cancels the
+    flights in the air, waits for their processes to end, and re-raises."""
     if jobs < 1:
         raise ValueError("jobs must be ≥ 1")
     cancel = threading.Event()
@@ -121,10 +125,14 @@ def fly_batch(flights: list[Flight], *, jobs: int = 1, figures: bool = True,
         except Exception as exc:  # noqa: BLE001 (reported, and the other flights go on)
             outcome.error = f"{type(exc).__name__}: {exc}"
             finish(key, f"FAILED: {outcome.error}", failed=True)
+            if on_done is not None:
+                on_done(outcome)
             with lock:
                 finished_runs[key] = False
                 submit_ready_comparisons()
             return
+        if on_done is not None:
+            on_done(outcome)
         text = outcome_text(outcome.results, outcome.timing)
         if figures:
             note(key, "figures queued")

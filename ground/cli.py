@@ -57,6 +57,18 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("run", type=Path, help="a run directory (with plant.mcap, fc.mcap, ground.mcap) or a parent of several")
     rep.add_argument("--no-figures", action="store_true")
 
+    sw = sub.add_parser("sweep", help="fly a scenario over axes of variation (grid, Latin hypercube, bisection); "
+                                      "results.csv (docs/sweeps.md)")
+    sw.add_argument("spec", type=Path, help="the sweep file (TOML: base, [axes], [sample], [ranges], [bisect])")
+    sw.add_argument("--out", type=Path, required=True, help="the sweep's directory (re-running it skips finished points)")
+    sw.add_argument("--backend", choices=("local", "ray"), default="local",
+                    help="where the points fly (default %(default)s: a pool of stacks on this machine)")
+    sw.add_argument("--workers", type=int, metavar="N", help="stacks side by side (default: one per core)")
+    sw.add_argument("--results-only", action="store_true", help="keep only each point's results.json, not its logs")
+    sw.add_argument("--dry-run", action="store_true", help="check the spec and list the points, fly nothing")
+    sw.add_argument("--quiet", action="store_true", help="no line per point")
+    _stack_args(sw)
+
     cmp_ = sub.add_parser("compare", help="do two sets of runs give the same results? (crashes, crash times, metrics)")
     cmp_.add_argument("before", type=Path, help="a run directory or a parent of several (a demo, a sweep)")
     cmp_.add_argument("after", type=Path, help="the runs at the same paths to compare with")
@@ -104,7 +116,7 @@ class CliError(Exception):
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        return {"fly": _fly, "fault": _fault, "scenario": _scenario, "report": _report, "compare": _compare,
+        return {"fly": _fly, "fault": _fault, "scenario": _scenario, "report": _report, "compare": _compare, "sweep": _sweep,
                 "demo": _demo}[args.command](args)
     except CliError as exc:
         print(f"ground: {exc}", file=sys.stderr)
@@ -335,47 +347,78 @@ def _jobs(args, flights: int = 1) -> int:
 
 
 def _search_gains(scenario, args, params) -> int:
-    """The lowest (c1, c2) keeping NTSMC alive: c2 over a grid, for each the lowest c1 by bisection."""
+    """§4.4: the lowest c1 (inner K1 multiplier) keeping NTSMC alive for each c2 of a grid: a
+    bisection sweep (ground.sweep) on a log scale, c1 ∈ [1, 32] to a ratio of 1.15."""
+    import dataclasses
+
+    from ground.sweep import Bisection, SweepProgress, SweepSpec, plan_points, run_sweep
+
     base = args.log_dir / (args.run_name or f"{scenario.name}-gain-search-{_stamp()}")
-    found = []
     try:
         grid = [float(x) for x in args.c2.split(",") if x.strip()]
     except ValueError:
         raise CliError(f"--c2 expects numbers separated by commas, got {args.c2!r}") from None
     if not grid or not all(math.isfinite(c) and c > 0 for c in grid):
         raise CliError("--c2 values must be positive")
-    for c2 in grid:
-        lo, hi = 1.0, 32.0
-        survives_hi = _survives(scenario, base, c2, hi, args, params)
-        if not survives_hi:
-            found.append({"c2": c2, "c1_min": None})
-            print(f"  c2 = {c2:g}: no c1 ≤ {hi:g} survives")
-            continue
-        if _survives(scenario, base, c2, lo, args, params):
-            found.append({"c2": c2, "c1_min": lo})
-            print(f"  c2 = {c2:g}: survives already at c1 = {lo:g}")
-            continue
-        while hi / lo > 1.15:
-            mid = math.sqrt(lo * hi)
-            if _survives(scenario, base, c2, mid, args, params):
-                hi = mid
-            else:
-                lo = mid
-        found.append({"c2": c2, "c1_min": hi})
-        print(f"  c2 = {c2:g}: lowest surviving c1 ≈ {hi:.2f} (dies at {lo:.2f})")
+    spec = SweepSpec(base=scenario.source, duration_s=args.duration,
+                     axes={"controller": ("ntsmc",), **{f"param.{k}": (v,) for k, v in params.items()},
+                           "param.RO_K2_MULT": tuple(grid)},
+                     bisect=Bisection("param.RO_K1_MULT", 1.0, 32.0, 0.15, scale="log"))
+    points = plan_points(spec)
+    workers = _jobs(args, len(grid))
+    progress = None if args.quiet else SweepProgress(len(points), out=lambda line: print(line, flush=True))
+    result = run_sweep(dataclasses.replace(spec), base, workers=workers, options=_options(args, workers),
+                       report=progress, planned=None if progress is None else progress.add)
+    found = []
+    for line in result.boundaries:
+        c2 = line["param.RO_K2_MULT"]
+        c1 = line["last_survived"] if line["note"] != "crashes at both ends" else None
+        if line["note"] == "survives at both ends":
+            c1 = 1.0
+        found.append({"c2": c2, "c1_min": c1, "dies_at_c1": line["first_crashed"], "note": line["note"]})
+        shown = "no c1 ≤ 32 survives" if c1 is None else f"lowest surviving c1 ≈ {c1:.2f}"
+        print(f"  c2 = {c2:g}: {shown}" + (f" (dies at {line['first_crashed']:.2f})" if line["first_crashed"] else ""))
     (base / "gain_search.json").write_text(json.dumps({"scenario": scenario.name, "paper": {"c1": 12, "c2": 20},
                                                         "results": found}, indent=2))
-    print(f"written {base / 'gain_search.json'}")
+    print(f"written {base / 'gain_search.json'} (every run: {base / 'results.csv'})")
     return 0
 
 
-def _survives(scenario, base, c2, c1, args, params) -> bool:
-    from ground.batch import Flight
+def _sweep(args) -> int:
+    import dataclasses
 
-    flight = Flight(scenario, "ntsmc", base / f"c1_{c1:.3f}_c2_{c2:g}", args.duration,
-                    {**params, "RO_K1_MULT": c1, "RO_K2_MULT": c2})
-    (outcome,) = _fly_batch([flight], args, figures=False, quiet=True)
-    return not outcome.results["crashed"]
+    from ground.batch import default_jobs
+    from ground.sweep import SweepProgress, load_spec, plan_points, run_sweep
+
+    if args.backend == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise CliError("--backend ray needs Ray: pip install '.[cluster]'") from None
+        raise CliError("--backend ray is not available yet in this version (docs/sweeps.md); use --backend local")
+    if not args.spec.exists():
+        raise CliError(f"no sweep file {args.spec}")
+    spec = load_spec(args.spec)
+    if args.results_only:
+        spec = dataclasses.replace(spec, keep_logs=False)
+    points = plan_points(spec)  # every point checked before anything flies
+    if args.workers is not None and args.workers < 1:
+        raise CliError("--workers must be ≥ 1")
+    workers = default_jobs(len(points)) if args.workers is None else args.workers
+    options = _options(args, workers)
+    if args.dry_run:
+        for p in points:
+            print(f"{p.key}  " + ", ".join(f"{a} = {v!r}" for a, v in p.values) + f"  ({p.controller})")
+        extra = " (a bisection adds rounds after these)" if spec.bisect is not None else ""
+        print(f"{len(points)} points{extra}")
+        return 0
+    progress = None if args.quiet else SweepProgress(len(points), out=lambda line: print(line, flush=True))
+    result = run_sweep(spec, args.out, workers=workers, options=options, report=progress,
+                       planned=None if progress is None else progress.add)
+    failed = sum(r.status != "ok" for r in result.rows)
+    print(f"{len(result.rows)} points, {failed} failed: {args.out / 'results.csv'}"
+          + (f", {args.out / 'boundary.csv'}" if result.boundaries else ""))
+    return 1 if failed else 0
 
 
 def _compare(args) -> int:

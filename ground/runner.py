@@ -9,10 +9,11 @@ import threading
 import time
 from pathlib import Path
 
-from fc.quadrotor.uncertainty import UncertaintyFactors
+from sitl_common.uncertainty import UncertaintyFactors
 from ground.processes import StackOptions, launch_stack
 from ground.scenario import Scenario
 from ground.trajectories import make_trajectory
+from sitl_common.config_io import toml_text
 from sitl_common.mavlink_io import LOOPBACK, UdpEndpoint
 
 # This module imports nothing that loads numba: the plant and FC are launched first, and the
@@ -36,6 +37,8 @@ def plant_config_text(scenario: Scenario, trajectory) -> str:
         f"yaw_deg = {math.degrees(start.yaw_rad)!r}", "",
         "[clock]", 'mode = "lockstep"', f"control_period_s = {CONTROL_PERIOD_S!r}", "",
     ]
+    if scenario.plant:  # the scenario's own plant settings (ground.scenario: validated at load)
+        lines += [toml_text(scenario.plant), ""]
     for g in scenario.gusts:
         lines += ["[[wind.gusts]]", f'axis = "{g.axis}"', f"start_s = {g.start_s!r}", f"duration_s = {g.duration_s!r}",
                   f"peak_m_s = {g.peak_m_s!r}", ""]
@@ -63,7 +66,8 @@ def run_scenario(scenario: Scenario, controller: str, run_dir: Path, *, duration
     run_info = {"scenario": scenario.name, "controller": controller, "duration_s": duration,
                 "fc_params": params, "faults": [dataclasses.asdict(f) for f in scenario.faults],
                 "gusts": [dataclasses.asdict(g) for g in scenario.gusts], "trajectory": scenario.trajectory,
-                "initial_error_ned_m": list(scenario.initial.error_ned_m), "source": scenario.source}
+                "initial_error_ned_m": list(scenario.initial.error_ned_m), "source": scenario.source,
+                **({"plant": scenario.plant} if scenario.plant else {})}
     (run_dir / "run.json").write_text(json.dumps(run_info, indent=2))
     wall0 = time.monotonic()
     endpoint = UdpEndpoint(LOOPBACK, 0)  # the FC's GCS link sends here from its start

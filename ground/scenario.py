@@ -16,6 +16,8 @@
     time_s = 10.0; rotor = 1; effectiveness = 0.5
     [fc_params]                            # any FC parameter (docs/parameters.md)
     FC_ALLOC = 0
+    [plant.sensors.imu]                    # any plant setting (plant_sitl/config.py) but start,
+    gyro_noise_density = 0.0               # clock and log, which the run sets
     [paper]                                # the paper's values, for the table
     intsmc = { max_ep_after_5p9_m = 0.058 }
 
@@ -24,7 +26,7 @@ or a path relative to the file). Tables merge key by key, recursively; arrays (g
 controllers) and values replace the base's; `name` is never inherited (it defaults to the file's
 stem). `[paper]` goes by controller: the scenario's own entry for a controller replaces the base's,
 and the base's entries for controllers the scenario does not fly are dropped (the paper's
-numbers belong to the controllers it reported them for).
+numbers belong to the controllers it reported them for); an empty `[paper]` drops them all.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fc.quadrotor.uncertainty import UncertaintyFactors
+from sitl_common.uncertainty import UncertaintyFactors
 from sitl_common.config_io import ConfigError, from_dict, load_toml
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -81,6 +83,7 @@ class Scenario:
     gusts: tuple[Gust, ...] = ()
     faults: tuple[Fault, ...] = ()
     fc_params: dict[str, float] = field(default_factory=dict)
+    plant: dict[str, Any] = field(default_factory=dict)  # plant config tables (validated at load)
     paper: dict[str, Any] = field(default_factory=dict)
     paper_section: str = ""
     source: str = ""
@@ -130,22 +133,37 @@ def _resolved_data(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
     base_paper = base.pop("paper", {})
     merged = _merge(base, data)
     controllers = merged.get("controllers", ())
-    if isinstance(base_paper, dict) and isinstance(data.get("paper", {}), dict):
+    own_paper = data.get("paper")
+    if own_paper == {}:
+        merged["paper"] = {}  # an empty [paper]: none of the base's numbers apply
+    elif isinstance(base_paper, dict) and isinstance(own_paper or {}, dict):
         inherited = {c: v for c, v in base_paper.items() if c in controllers}
-        merged["paper"] = {**inherited, **data.get("paper", {})}
+        merged["paper"] = {**inherited, **(own_paper or {})}
     return merged
 
 
-def load_scenario(name_or_path: str) -> Scenario:
-    """A shipped scenario by name (ground/scenarios/<name>.toml) or a TOML file by path."""
+def scenario_data(name_or_path: str) -> tuple[dict[str, Any], Path]:
+    """A scenario's table with its `extends` chain applied, and its file: what `load_scenario`
+    builds the Scenario from (a sweep changes this table, then builds each point from it)."""
     path = _scenario_path(name_or_path)
-    data = _resolved_data(path)
-    for key in ("trajectory", "fc_params", "paper"):
+    return _resolved_data(path), path
+
+
+# Plant settings a scenario may not set: the run writes them (start state, lockstep clock, log).
+_PLANT_RESERVED = ("start", "clock", "log")
+
+
+def scenario_from_data(data: dict[str, Any], path: Path) -> Scenario:
+    """The Scenario a (resolved) scenario table describes; `path` for messages and relative paths.
+    Every value is checked here, the plant tables against the plant's own configuration."""
+    data = dict(data)
+    for key in ("trajectory", "fc_params", "paper", "plant"):
         if key in data and not isinstance(data[key], dict):
             raise ConfigError(f"{path}: [{key}] must be a table")
     trajectory = data.pop("trajectory", None)
     fc_params = data.pop("fc_params", {})
     paper = data.pop("paper", {})
+    plant = data.pop("plant", {})
     if trajectory is None:
         raise ConfigError(f"{path}: a [trajectory] table is required")
     if "csv" == trajectory.get("kind") and "path" in trajectory:
@@ -157,6 +175,21 @@ def load_scenario(name_or_path: str) -> Scenario:
     for name, value in fc_params.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{path}: fc_params.{name} must be a number")
+    reserved = [k for k in plant if k in _PLANT_RESERVED]
+    if isinstance(plant.get("wind"), dict) and "gusts" in plant["wind"]:
+        reserved.append("wind.gusts (use [[gusts]])")
+    if reserved:
+        raise ConfigError(f"{path}: [plant] may not set {', '.join(reserved)} (the run sets them)")
+    if plant:
+        from plant_sitl.config import PlantConfig
+
+        from_dict(PlantConfig, plant, f"{path.name} [plant]")  # typos and bad values fail here
     import dataclasses
 
-    return dataclasses.replace(base, trajectory=trajectory, fc_params=dict(fc_params), paper=paper)
+    return dataclasses.replace(base, trajectory=trajectory, fc_params=dict(fc_params), plant=plant, paper=paper)
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """A shipped scenario by name (ground/scenarios/<name>.toml) or a TOML file by path."""
+    data, path = scenario_data(name_or_path)
+    return scenario_from_data(data, path)

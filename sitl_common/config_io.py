@@ -87,6 +87,35 @@ def with_overrides(obj: T, overrides: list[tuple[str, Any]]) -> T:
     return from_dict(type(obj), data, "")
 
 
+def toml_text(data: dict[str, Any], table: str = "") -> str:
+    """Nested tables of scalars and arrays of scalars as TOML text (what the run files need; the
+    standard library reads TOML but does not write it). Floats keep every digit (repr)."""
+    scalars, tables = [], []
+    for key, value in data.items():
+        if isinstance(value, dict):
+            tables.append((key, value))
+        else:
+            scalars.append(f"{key} = {_toml_value(value, f'{table}.{key}' if table else key)}")
+    out = ([f"[{table}]"] if table and scalars else []) + scalars
+    for key, value in tables:
+        out.append(toml_text(value, f"{table}.{key}" if table else key))
+    return "\n".join(line for line in out if line)
+
+
+def _toml_value(value: Any, where: str) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        if isinstance(value, float) and not math.isfinite(value):
+            return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+        return repr(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v, where) for v in value) + "]"
+    raise ConfigError(f"{where}: cannot write {type(value).__name__} to TOML")
+
+
 def to_dict(obj: Any) -> Any:
     """Dataclass → plain dict (for logging the configuration a run used)."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):

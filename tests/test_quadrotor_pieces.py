@@ -23,7 +23,7 @@ from fc.quadrotor.command_conversion import (
     print_eq34,
 )
 from fc.quadrotor.controller_model import ControllerModel
-from fc.quadrotor.uncertainty import UncertaintyFactors
+from sitl_common.uncertainty import UncertaintyFactors
 from sitl_common.airframe import BEBOP2
 from sitl_common.rotations import euler_to_dcm
 

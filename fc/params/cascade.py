@@ -9,7 +9,7 @@ from collections.abc import Mapping, Sequence
 
 from fc.params.spec import ParamValue
 from fc.quadrotor.cascade_config import CascadeConfig, LoopGains
-from fc.quadrotor.uncertainty import UncertaintyFactors
+from sitl_common.uncertainty import UncertaintyFactors
 
 TRANSLATIONAL_AXES = ("X", "Y", "Z")
 ROTATIONAL_AXES = ("R", "P", "Y", "T")  # roll, pitch, yaw, thrust

@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
-from fc.quadrotor.uncertainty import UncertaintyFactors
+from sitl_common.uncertainty import UncertaintyFactors
 from fc.smc import SlidingModeGains
 
 ControllerKind = Literal["intsmc", "ntsmc"]

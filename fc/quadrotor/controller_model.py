@@ -32,7 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fc.jit import jit
-from fc.quadrotor.uncertainty import PAPER_FACTORS, UncertaintyFactors
+from sitl_common.uncertainty import PAPER_FACTORS, UncertaintyFactors
 from sitl_common.airframe import Airframe
 
 FloatArray = npt.NDArray[np.float64]

@@ -1,8 +1,8 @@
 """The paper's uncertainty factors (§4.1): how far the controllers' model is from the airframe.
 
-Kept apart from `controller_model` (which builds Ḡ2 and f̄2 from them, with compiled kernels) so
-that whatever only configures a run — scenario files, the ground's launcher, FC parameters —
-reads and checks them without loading the control code.
+Configuration shared by the ground (scenario files, sweeps, the launcher, which turns them into
+the FC's UNC_* parameters) and the FC (`fc.quadrotor.controller_model` builds Ḡ2 and f̄2 from
+them), so it lives with the other shared pieces, not in the controller's internals.
 """
 
 from __future__ import annotations

@@ -1,0 +1,103 @@
+"""`ground sweep`: every point a real lockstep run, checked before anything flies, resumable."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from ground.sweep import Bisection, PointResult, SweepSpec, _bisect, latin_hypercube, load_spec, plan_points
+from tests.support.processes import REPO
+
+TINY = REPO / "tests" / "sweeps" / "tiny.toml"
+
+
+def ground(*args: str, timeout: float = 240.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "ground", *args], cwd=REPO, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_a_sweep_flies_every_point_tabulates_and_resumes(tmp_path):
+    out = tmp_path / "sweep"
+    first = ground("sweep", str(TINY), "--out", str(out), "--spin", "0")
+    assert first.returncode == 0, first.stderr + first.stdout
+    with open(out / "results.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["controller"], r["faults.0.effectiveness"]) for r in rows] == [
+        ("intsmc", "0.5"), ("intsmc", "1.0"), ("ntsmc", "0.5"), ("ntsmc", "1.0")]
+    # Half a rotor lost 0.5 s before the end, at 2.5 m: both laws keep the vehicle in the air.
+    assert all(r["status"] == "ok" and r["crashed"] == "false" for r in rows)
+    # keep = "results": the logs are gone, the results and the point's description stay.
+    for r in rows:
+        point = out / "points" / r["point"]
+        assert (point / "results.json").exists() and (point / "point.json").exists()
+        assert not list(point.glob("*.mcap"))
+    # The same sweep again: nothing flies, the table is the same.
+    again = ground("sweep", str(TINY), "--out", str(out), "--spin", "0", timeout=60.0)
+    assert again.returncode == 0, again.stderr
+    assert again.stdout.count("(done before)") == 4
+    with open(out / "results.csv") as f:
+        assert list(csv.DictReader(f)) == rows
+
+
+@pytest.mark.parametrize("axes, message", [
+    ('"faults.0.effectivness" = [0.5]', "unknown key"),
+    ('"faults.0.effectiveness" = [1.5]', "effectiveness must be in"),
+    ('"faults.3.effectiveness" = [0.5]', "has 1 entries"),
+    ('"param.FC_ALOC" = [1]', "no such FC parameter"),
+    ('"param.FC_ALLOC" = [7]', "param.FC_ALLOC"),
+    ('controller = ["pid"]', "is not one of"),
+    ('"plant.sensors.imu.no_such_setting" = [1.0]', "unknown key"),
+    ('"plant.clock.spin_s" = [0.1]', "may not set clock"),
+])
+def test_a_bad_axis_is_refused_before_anything_flies(tmp_path, axes, message):
+    spec = tmp_path / "bad.toml"
+    spec.write_text(f'base = "{REPO / "tests" / "scenarios" / "short_s3.toml"}"\n[axes]\n{axes}\n')
+    result = ground("sweep", str(spec), "--out", str(tmp_path / "out"), timeout=60.0)
+    assert result.returncode == 2 and message in result.stderr, result.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_unknown_spec_keys_are_refused(tmp_path):
+    spec = tmp_path / "typo.toml"
+    spec.write_text('base = "scenario3"\nduraton_s = 3.0\n[axes]\ncontroller = ["intsmc"]\n')
+    result = ground("sweep", str(spec), "--out", str(tmp_path / "out"), timeout=60.0)
+    assert result.returncode == 2 and "unknown key(s) duraton_s" in result.stderr
+
+
+def test_latin_hypercube_puts_one_sample_in_every_stratum():
+    samples = latin_hypercube({"a": (0.0, 12.0), "b": (0.2, 1.0)}, 20, seed=4)
+    for name, (low, high) in (("a", (0.0, 12.0)), ("b", (0.2, 1.0))):
+        strata = sorted(int((s[name] - low) / (high - low) * 20) for s in samples)
+        assert strata == list(range(20))
+    assert samples == latin_hypercube({"a": (0.0, 12.0), "b": (0.2, 1.0)}, 20, seed=4)  # seeded
+
+
+def test_bisection_brackets_the_boundary_within_its_tolerance():
+    # The search alone, against a known boundary (survive iff peak < 4.3 m/s for INTSMC, < 2.2
+    # for NTSMC), with the real points but a stand-in for flying them.
+    spec = SweepSpec(base=str(REPO / "tests" / "scenarios" / "short_s3.toml"), axes={"controller": ("intsmc", "ntsmc")},
+                     bisect=Bisection("gusts.0.peak_m_s", 0.0, 12.0, 0.25))
+    boundary = {"intsmc": 4.3, "ntsmc": 2.2}
+    flown = []
+
+    def fly(points):
+        flown.extend(points)
+        return [PointResult(p, "ok", {"crashed": not p.value("gusts.0.peak_m_s") < boundary[p.controller]})
+                for p in points]
+
+    rows, lines = _bisect(spec, fly(plan_points(spec)), fly, None)
+    assert len(rows) == len(flown)
+    for line in lines:
+        b = boundary[line["controller"]]
+        assert line["last_survived"] < b <= line["first_crashed"]
+        assert line["first_crashed"] - line["last_survived"] <= 0.25
+    assert len(flown) == 2 * (2 + int(np.ceil(np.log2(12.0 / 0.25))))  # ends, then halvings
+
+
+def test_shipped_sweep_files_plan(tmp_path):
+    for path in sorted((REPO / "sweeps").glob("*.toml")):
+        assert plan_points(load_spec(path)), path
