@@ -67,6 +67,7 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--results-only", action="store_true", help="keep only each point's results.json, not its logs")
     sw.add_argument("--dry-run", action="store_true", help="check the spec and list the points, fly nothing")
     sw.add_argument("--quiet", action="store_true", help="no line per point")
+    sw.add_argument("--no-figures", action="store_true", help="skip the maps (ground.figures.sweep_figures)")
     _stack_args(sw)
 
     cmp_ = sub.add_parser("compare", help="do two sets of runs give the same results? (crashes, crash times, metrics)")
@@ -416,6 +417,11 @@ def _sweep(args) -> int:
     result = run_sweep(spec, args.out, workers=workers, options=options, report=progress,
                        planned=None if progress is None else progress.add)
     failed = sum(r.status != "ok" for r in result.rows)
+    if not args.no_figures:
+        from ground.figures import sweep_figures
+
+        for path in sweep_figures(args.out):
+            print(f"figure: {path}")
     print(f"{len(result.rows)} points, {failed} failed: {args.out / 'results.csv'}"
           + (f", {args.out / 'boundary.csv'}" if result.boundaries else ""))
     return 1 if failed else 0

@@ -9,6 +9,7 @@ canvas), not pyplot: no global figure registry, so runs flown side by side (`gro
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -200,4 +201,134 @@ def _gusts(d: RunData, path: Path) -> Path:
     ax.set_title("gust velocities in the inertial frame", y=1.0)
     ax.grid(alpha=0.3)
     ax.legend()
+    return _save(fig, path)
+
+
+# ---------------------------------------------------------------------------- sweeps
+def sweep_figures(out_dir: Path, metric: str = "max_ep_after_5p9_m") -> list[Path]:
+    """The maps of a finished sweep (its results.csv), INTSMC and NTSMC side by side when the
+    sweep has a `controller` axis: for one numeric axis, `metric` against it (log scale, lost
+    points marked ×); for two, a heat map of `metric` per controller, lost points hatched; for a
+    bisection, the boundary curve. Other axes are held at each of their values in turn (one
+    figure per combination, at most eight); a bisection adds its boundary curve."""
+    import csv
+    import itertools
+
+    with open(out_dir / "results.csv") as f:
+        rows = [r for r in csv.DictReader(f) if r["status"] == "ok"]
+    if not rows:
+        return []
+    axes = [c for c in rows[0] if c not in _SWEEP_COLUMNS]
+
+    def numeric(axis: str) -> bool:
+        try:
+            [float(r[axis]) for r in rows]
+            return len({r[axis] for r in rows}) > 1
+        except ValueError:
+            return False
+
+    varied = [a for a in axes if a != "controller" and numeric(a)]
+    held = [a for a in axes if a not in varied and a != "controller"]
+    controllers = sorted({r.get("controller", "") for r in rows})
+    out = []
+    combos = list(itertools.product(*(sorted({r[a] for r in rows}) for a in held)))[:8]
+    for n, combo in enumerate(combos):
+        subset = [r for r in rows if all(r[a] == v for a, v in zip(held, combo))]
+        title = ", ".join(f"{a} = {v}" for a, v in zip(held, combo))
+        suffix = f"_{n}" if len(combos) > 1 else ""
+        if len(varied) == 1:
+            out.append(_sweep_line(subset, varied[0], controllers, metric, title, out_dir / f"sweep_{metric}{suffix}.png"))
+        elif len(varied) == 2:
+            out.append(_sweep_map(subset, varied, controllers, metric, title, out_dir / f"sweep_map_{metric}{suffix}.png"))
+    if (out_dir / "boundary.csv").exists():
+        out += _boundary_figure(out_dir)
+    return out
+
+
+def _boundary_figure(out_dir: Path) -> list[Path]:
+    """The bisection's boundary (last survived … first crashed) against the one numeric axis it
+    was searched over, per controller."""
+    import csv
+    import json
+
+    with open(out_dir / "boundary.csv") as f:
+        lines = [r for r in csv.DictReader(f) if r["last_survived"] and r["first_crashed"]]
+    spec = json.loads((out_dir / "spec.json").read_text())
+    others = [a for a in (lines[0] if lines else {}) if a not in ("last_survived", "first_crashed", "note", "controller")]
+    varied = [a for a in others if len({r[a] for r in lines}) > 1]
+    if len(varied) != 1:
+        return []
+    fig = _figure((7, 4))
+    ax = fig.subplots()
+    for c in sorted({r.get("controller", "") for r in lines}):
+        pts = sorted((float(r[varied[0]]), float(r["last_survived"]), float(r["first_crashed"]))
+                     for r in lines if r.get("controller", "") == c)
+        x = [p[0] for p in pts]
+        ax.fill_between(x, [p[1] for p in pts], [p[2] for p in pts], alpha=0.3)
+        ax.plot(x, [(p[1] + p[2]) / 2 for p in pts], marker="o", ms=3, label=c or "boundary")
+    ax.set_xlabel(varied[0])
+    ax.set_ylabel(f"{spec['bisect']['axis']} at the survival boundary")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return [_save(fig, out_dir / "sweep_boundary.png")]
+
+
+_SWEEP_COLUMNS = {"status", "crashed", "crash_time_s", "max_ep_after_5p9_m", "max_sp_after_2p2_m",
+                  "rotor_cmd_total_variation_rad_s_per_s", "rms_ep_after_5p9_m", "sro_recovery_s", "point", "error"}
+
+
+def _sweep_value(r: dict, metric: str) -> float:
+    return float(r[metric]) if r[metric] not in ("", None) else math.nan
+
+
+def _sweep_line(rows, axis, controllers, metric, title, path: Path) -> Path:
+    fig = _figure((7, 4))
+    ax = fig.subplots()
+    for c in controllers:
+        pts = sorted((float(r[axis]), _sweep_value(r, metric), r["crashed"] == "true")
+                     for r in rows if r.get("controller", "") == c)
+        x = [p[0] for p in pts]
+        ax.plot(x, [p[1] for p in pts], marker="o", ms=3, lw=1, label=c or metric)
+        lost = [p for p in pts if p[2]]
+        if lost:
+            ax.plot([p[0] for p in lost], [p[1] if math.isfinite(p[1]) else 1.0 for p in lost], "x", ms=8,
+                    color="red", label=f"{c} lost" if c else "lost")
+    ax.set_yscale("log")
+    ax.set_xlabel(axis)
+    ax.set_ylabel(metric)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title(title or f"{metric} over {axis}", y=1.0)
+    return _save(fig, path)
+
+
+def _sweep_map(rows, axes, controllers, metric, title, path: Path) -> Path:
+    xs = sorted({float(r[axes[0]]) for r in rows})
+    ys = sorted({float(r[axes[1]]) for r in rows})
+    fig = _figure((4.2 * len(controllers) + 0.8, 4), wspace_in=0.9)
+    panels = fig.subplots(1, len(controllers), squeeze=False)[0]
+    values = [_sweep_value(r, metric) for r in rows]
+    finite = [v for v in values if math.isfinite(v) and v > 0]
+    vmin, vmax = (min(finite), max(finite)) if finite else (1e-3, 1.0)
+    from matplotlib.colors import LogNorm
+
+    for ax, c in zip(panels, controllers):
+        grid = np.full((len(ys), len(xs)), math.nan)
+        lost = np.zeros_like(grid, dtype=bool)
+        for r in rows:
+            if r.get("controller", "") != c:
+                continue
+            i, j = ys.index(float(r[axes[1]])), xs.index(float(r[axes[0]]))
+            grid[i, j] = _sweep_value(r, metric)
+            lost[i, j] = r["crashed"] == "true"
+        image = ax.pcolormesh(xs, ys, np.where(lost, np.nan, grid), norm=LogNorm(vmin, max(vmax, vmin * 1.01)),
+                              shading="nearest")
+        for i, j in zip(*np.nonzero(lost)):
+            ax.plot(xs[j], ys[i], "x", color="red", ms=7)
+        ax.set_xlabel(axes[0])
+        ax.set_ylabel(axes[1])
+        ax.set_title(f"{c} ({metric}; × lost)" if c else metric, y=1.0, fontsize=9)
+    fig.colorbar(image, ax=list(panels))
+    if title:
+        fig.suptitle(title, fontsize=9)
     return _save(fig, path)
