@@ -1,5 +1,5 @@
 """The flight-controller process as a ground station sees it: plant (lockstep) + FC as real
-processes, a pymavlink GCS peer on the FC's GCS link (tests/support/fc_peer.py).
+processes, the ground's MAVLink client as GCS peer on the FC's GCS link (tests/support/fc_peer.py).
 
 Expected values come from the PX4 dialect and what QGC/MAVSDK/MAVProxy expect
 (docs/connecting.md, "What PX4 tools expect"), from PX4's parameter names and defaults, and from the
@@ -30,10 +30,12 @@ from mcap.reader import make_reader
 from pymavlink import mavutil
 
 from fc.params.table import PARAMETERS
+from fc.params.wire import bytewise_int
+from ground.link import Recording, param_name
 from sitl_common.mavlink_io import mavlink
 from sitl_common.mcap_log import is_finished, read_topic
 from sitl_common.sim_protocol import PLANT_COMPONENT_ID
-from tests.support.fc_peer import Recording, SetpointStream, bytewise_int, param_name
+from tests.support.fc_peer import SetpointStream
 from tests.support.logs import finished_topic
 from tests.support.processes import IN_AIR_2M, Stack
 
@@ -142,24 +144,24 @@ def fly_takeoff(tmp) -> Flight:
         f.values["disarm_param"] = g.param_set("COM_DISARM_LAND", COM_DISARM_LAND_S)
         f.marks["start"] = g.mark()
         f.values["hb_before"] = g.heartbeat_now()
-        f.acks["takeoff"] = g.command_long(mavlink.MAV_CMD_NAV_TAKEOFF, *NAN7)
+        f.acks["takeoff"] = g.command(mavlink.MAV_CMD_NAV_TAKEOFF, *NAN7)
         f.values["hb_takeoff"] = g.wait_mode(TAKEOFF, 5.0, f.marks["start"])
         f.values["hb_takeoff_next"] = g.heartbeat_now()  # still disarmed: takeoff waits for arming
         f.marks["arm"] = g.mark()
         f.times_ms["arm"] = g.fc_time_ms
-        f.acks["arm"] = g.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-        f.values["hb_hold"] = g.wait_for("HEARTBEAT", lambda m: m.custom_mode == HOLD and armed(m), 30.0,
-                                         f.marks["arm"])
+        f.acks["arm"] = g.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        f.values["hb_hold"] = g.wait_for("HEARTBEAT", 30.0, lambda m: m.custom_mode == HOLD and armed(m),
+                                         since=f.marks["arm"])
         f.marks["hold"] = f.values["hb_hold"].peer_index
         # Hover until 3 s of FC time after the first sample within 5 cm of the hold point.
-        near = g.wait_for("LOCAL_POSITION_NED", lambda m: np.linalg.norm([m.x, m.y, m.z] - hold_point) < 0.05,
-                          30.0, f.marks["arm"])
+        near = g.wait_for("LOCAL_POSITION_NED", 30.0, lambda m: np.linalg.norm([m.x, m.y, m.z] - hold_point) < 0.05,
+                          since=f.marks["arm"])
         g.wait_fc_time(max(near.time_boot_ms + 3020, f.values["hb_hold"].fc_time_ms + 2500))
         f.marks["land"] = g.mark()
         f.times_ms["land"] = g.fc_time_ms
-        f.acks["land"] = g.command_long(mavlink.MAV_CMD_NAV_LAND, *NAN7)
+        f.acks["land"] = g.command(mavlink.MAV_CMD_NAV_LAND, *NAN7)
         f.values["hb_land"] = g.wait_mode(LAND, 5.0, f.marks["land"])
-        f.values["hb_disarmed"] = g.wait_for("HEARTBEAT", lambda m: not armed(m), 40.0, f.marks["land"])
+        f.values["hb_disarmed"] = g.wait_for("HEARTBEAT", 40.0, lambda m: not armed(m), since=f.marks["land"])
         g.wait_fc_seconds(0.2)  # some telemetry after the disarm
         f.marks["end"] = g.mark()
     finally:
@@ -178,14 +180,14 @@ def fly_offboard(tmp) -> Flight:
     stream = None
     try:
         g.stream_position(100.0)
-        f.acks["arm"] = g.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, FORCE)
+        f.acks["arm"] = g.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, FORCE)
         g.wait_fc_seconds(0.3)
         start = g.position_ned()
         f.values["start"] = start
         stream = SetpointStream(g, start)
         stream.wait_sent(3)
         f.marks["offboard"] = g.mark()
-        f.acks["offboard"] = g.command_long(mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, 6, 0)  # MAVSDK: 6/0
+        f.acks["offboard"] = g.command(mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, 6, 0)  # MAVSDK: 6/0
         f.values["hb_offboard"] = g.wait_mode(OFFBOARD, 5.0, f.marks["offboard"])
         g.wait_fc_seconds(0.3)
         target = np.array([start[0] + 1.0, start[1], start[2]])
@@ -193,14 +195,14 @@ def fly_offboard(tmp) -> Flight:
         f.marks["step"] = g.mark()
         f.times_ms["step"] = g.fc_time_ms
         stream.target = tuple(target)
-        near = g.wait_for("LOCAL_POSITION_NED", lambda m: np.linalg.norm([m.x, m.y, m.z] - target) < 0.1,
-                          30.0, f.marks["step"])
+        near = g.wait_for("LOCAL_POSITION_NED", 30.0, lambda m: np.linalg.norm([m.x, m.y, m.z] - target) < 0.1,
+                          since=f.marks["step"])
         g.wait_fc_time(near.time_boot_ms + 1000)  # and stays there
         f.marks["stop"] = g.mark()
         f.times_ms["last_setpoint"] = stream.stop()
         stream = None
-        f.values["hb_hold"] = g.wait_for("HEARTBEAT", lambda m: m.custom_mode == HOLD, 10.0, f.marks["stop"])
-        f.values["lost_text"] = g.wait_statustext("offboard lost", 5.0, f.marks["stop"])
+        f.values["hb_hold"] = g.wait_for("HEARTBEAT", 10.0, lambda m: m.custom_mode == HOLD, since=f.marks["stop"])
+        f.values["lost_text"] = g.wait_statustext("offboard lost", 5.0, since=f.marks["stop"])
         g.wait_fc_seconds(0.3)
         f.marks["end"] = g.mark()
     finally:
@@ -231,7 +233,7 @@ def test_heartbeat_identifies_a_px4_quadrotor(ground):
 
 def test_autopilot_version_on_request(ground):
     cursor = ground.mark()
-    ack = ground.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    ack = ground.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
     assert ack.command == mavlink.MAV_CMD_REQUEST_MESSAGE and ack.result == mavlink.MAV_RESULT_ACCEPTED
     assert (ack.target_system, ack.target_component) == (255, 190)
     version = ground.wait_for("AUTOPILOT_VERSION", since=cursor)
@@ -244,7 +246,7 @@ def test_autopilot_version_on_request(ground):
 
 
 def test_unknown_command_is_unsupported(ground):
-    ack = ground.command_long(mavlink.MAV_CMD_DO_SET_SERVO, 5, 1500)
+    ack = ground.command(mavlink.MAV_CMD_DO_SET_SERVO, 5, 1500)
     assert ack.command == mavlink.MAV_CMD_DO_SET_SERVO
     assert ack.result == mavlink.MAV_RESULT_UNSUPPORTED
 
@@ -327,12 +329,12 @@ def test_plant_parameter_through_fc(ground):
 
 
 def _do_set_mode_main_sub(g, main, sub):
-    ack = g.command_long(mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, main, sub)
+    ack = g.command(mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, main, sub)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED, ack
 
 
 def _do_set_mode_full(g, custom_mode):
-    ack = g.command_long(mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, custom_mode)
+    ack = g.command(mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, custom_mode)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED, ack
 
 
@@ -360,7 +362,7 @@ def test_mode_change_reflected_in_heartbeat(ground, path):
 def test_unflown_mode_denied(ground):
     # Mission (4/4) is a valid PX4 mode this vehicle does not fly: denied with a reason.
     cursor = ground.mark()
-    ack = ground.command_long(mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, 4, 4)
+    ack = ground.command(mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, 4, 4)
     assert ack.result == mavlink.MAV_RESULT_DENIED
     ground.wait_statustext("not supported", since=cursor)
     assert ground.heartbeat_now().custom_mode == HOLD
@@ -368,7 +370,7 @@ def test_unflown_mode_denied(ground):
 
 def test_offboard_refused_without_setpoints(ground):
     cursor = ground.mark()
-    ack = ground.command_long(mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, 6, 0)
+    ack = ground.command(mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, 6, 0)
     assert ack.result == mavlink.MAV_RESULT_DENIED  # PX4 needs the setpoint stream before the switch
     ground.wait_statustext("offboard denied", since=cursor)
     assert ground.heartbeat_now().custom_mode == HOLD
@@ -398,7 +400,7 @@ def test_bad_setpoint_rejected_and_changes_nothing(ground, case):
     ground.position_target(x, 0.0, -1.0, **spec)
     ground.wait_statustext("setpoint rejected", since=cursor)
     # No setpoint was taken: offboard is still refused for the lack of one.
-    ack = ground.command_long(mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, 6, 0)
+    ack = ground.command(mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, 6, 0)
     assert ack.result == mavlink.MAV_RESULT_DENIED
     assert ground.heartbeat_now().custom_mode == HOLD
 
@@ -438,15 +440,15 @@ def test_garbage_datagrams_do_not_crash_the_fc(ground):
         bytes(rng.randrange(256) for _ in range(65000)),  # near the largest UDP datagram
     ] + [bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300))) for _ in range(200)]
     for data in garbage:
-        ground.send_raw(data)
+        ground.send_datagrams([data])
     # The FC parses its link as a byte stream (as PX4 and MAVSDK do per link), so a frame cut
     # by the last garbage datagram may swallow the start of what follows. A run of zero bytes
     # longer than the largest frame (280 bytes) holds no frame marker: every pending frame ends
     # inside it and the parser is back at a frame boundary. After that, everything works.
-    ground.send_raw(bytes(600))
-    assert ground.command_long(mavlink.MAV_CMD_DO_SET_SERVO).result == mavlink.MAV_RESULT_UNSUPPORTED
+    ground.send_datagrams([bytes(600)])
+    assert ground.command(mavlink.MAV_CMD_DO_SET_SERVO).result == mavlink.MAV_RESULT_UNSUPPORTED
     cursor = ground.mark()
-    assert ground.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == 0
+    assert ground.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == 0
     ground.wait_for("AUTOPILOT_VERSION", since=cursor)
     cursor = ground.mark()
     ground.advance(0.5)  # the clock still runs: the lockstep loop survived
@@ -456,7 +458,7 @@ def test_garbage_datagrams_do_not_crash_the_fc(ground):
 
 def test_inject_failure_routed_to_plant(ground):
     before = ground.advance(0.01)
-    ack = ground.command_long(mavlink.MAV_CMD_INJECT_FAILURE, mavlink.FAILURE_UNIT_SYSTEM_MOTOR,
+    ack = ground.command(mavlink.MAV_CMD_INJECT_FAILURE, mavlink.FAILURE_UNIT_SYSTEM_MOTOR,
                               mavlink.FAILURE_TYPE_OFF, 1)
     try:
         assert ack.command == mavlink.MAV_CMD_INJECT_FAILURE
@@ -470,7 +472,7 @@ def test_inject_failure_routed_to_plant(ground):
         # The plant applied it: rotor 1's effectiveness is 0.
         assert ground.param_read("SIM_MOT1_EFF", component=PLANT_COMPONENT_ID).param_value == 0.0
     finally:
-        ok = ground.command_long(mavlink.MAV_CMD_INJECT_FAILURE, mavlink.FAILURE_UNIT_SYSTEM_MOTOR,
+        ok = ground.command(mavlink.MAV_CMD_INJECT_FAILURE, mavlink.FAILURE_UNIT_SYSTEM_MOTOR,
                                  mavlink.FAILURE_TYPE_OK, 1)
     assert ok.result == mavlink.MAV_RESULT_ACCEPTED
     ground.advance(0.01)  # it takes effect at the next step
@@ -481,7 +483,7 @@ def test_inject_failure_denied_when_disabled(ground):
     assert bytewise_int(ground.param_set("SYS_FAILURE_EN", 0, mavlink.MAV_PARAM_TYPE_INT32).param_value) == 0
     try:
         cursor = ground.mark()
-        ack = ground.command_long(mavlink.MAV_CMD_INJECT_FAILURE, mavlink.FAILURE_UNIT_SYSTEM_MOTOR,
+        ack = ground.command(mavlink.MAV_CMD_INJECT_FAILURE, mavlink.FAILURE_UNIT_SYSTEM_MOTOR,
                                   mavlink.FAILURE_TYPE_OFF, 1)
         assert ack.result == mavlink.MAV_RESULT_DENIED
         assert ack.get_srcComponent() == 1  # the FC refused it; the plant never saw it
@@ -654,7 +656,7 @@ def test_sigkill_leaves_a_readable_prefix(tmp_path):
     with Stack(tmp_path, fc_args=("--script-hold",)) as stack:
         g = stack.gcs
         g.advance(0.2)
-        assert g.command_long(mavlink.MAV_CMD_DO_SET_SERVO).result == mavlink.MAV_RESULT_UNSUPPORTED
+        assert g.command(mavlink.MAV_CMD_DO_SET_SERVO).result == mavlink.MAV_RESULT_UNSUPPORTED
         g.advance(1.0)  # the log closes a chunk every 0.25 s of FC time
         path = stack.fc.log_path
         assert stack.fc.terminate(signal.SIGKILL) == -signal.SIGKILL

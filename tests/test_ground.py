@@ -11,7 +11,7 @@ import pytest
 
 from sitl_common.mcap_log import LogFile, read_messages, read_topic
 from tests.support.logs import library_messages
-from tests.support.processes import REPO, free_udp_port
+from tests.support.processes import REPO
 
 SHORT_S3 = str(REPO / "tests" / "scenarios" / "short_s3.toml")
 
@@ -177,6 +177,7 @@ def test_bad_input_gets_one_line_and_nonzero_exit(args, message):
 
 
 def test_unreachable_fc_is_a_clear_error():
-    result = ground("fault", "--rotor", "1", "--listen-port", str(free_udp_port()), "--timeout", "1", timeout=60)
+    # Port 0: the ground listens on a port its OS picks, where no FC can be sending.
+    result = ground("fault", "--rotor", "1", "--listen-port", "0", "--timeout", "1", timeout=60)
     assert result.returncode == 1
     assert "no flight controller heard" in result.stderr and "Traceback" not in result.stderr

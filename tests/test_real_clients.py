@@ -1,6 +1,8 @@
 """Real MAVLink clients against the plant + FC processes: MAVSDK-Python (the C++ core in-process)
 and MAVProxy (a separate headless process). These are the proof that tools written for PX4
-accept this vehicle unchanged (docs/connecting.md, "What PX4 tools expect").
+accept this vehicle unchanged (docs/connecting.md, "What PX4 tools expect"). Both connect to
+the FC's link ports as to a remote PX4 (udpout, from a port their own OS picks, the FC answering
+whoever speaks to it): no port is chosen for them before they bind it.
 
 Both packages are installed by the project's setup (see the Makefile); a missing one fails the
 test loudly rather than skipping it. MAVSDK's own timeouts are wall-clock (0.5 s per command,
@@ -22,7 +24,7 @@ from pathlib import Path
 import pytest
 
 from fc.params.table import PARAMETERS
-from tests.support.processes import Stack, free_udp_port
+from tests.support.processes import Stack
 
 SQUARE_SIDE_M = 2.0
 CORNER_TOLERANCE_M = 0.2
@@ -48,7 +50,7 @@ async def _until(stream, predicate, timeout_s: float, what: str):
         await stream.aclose()
 
 
-async def _mavsdk_flight(api_port: int, log: list[str]) -> dict:
+async def _mavsdk_flight(fc_api_port: int, log: list[str]) -> dict:
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw
@@ -57,7 +59,7 @@ async def _mavsdk_flight(api_port: int, log: list[str]) -> dict:
     out: dict = {}
     config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with Mavsdk(config) as drone_sdk:
-        await drone_sdk.add_any_connection(f"udpin://127.0.0.1:{api_port}")
+        await drone_sdk.add_any_connection(f"udpout://127.0.0.1:{fc_api_port}")
         system = await drone_sdk.first_autopilot(timeout_s=20.0)
         assert system is not None, "MAVSDK found no autopilot"
         telemetry, action, offboard = TelemetryAsync(system), ActionAsync(system), OffboardAsync(system)
@@ -110,11 +112,10 @@ def test_mavsdk_arm_takeoff_offboard_square_land(tmp_path):
     import mavsdk  # an ImportError fails the test: it is installed by the project's setup
 
     assert mavsdk.__version__.startswith("4."), mavsdk.__version__
-    api_port = free_udp_port()
     log: list[str] = []
-    with Stack(tmp_path, api_port=api_port) as stack:
+    with Stack(tmp_path) as stack:
         try:
-            out = asyncio.run(asyncio.wait_for(_mavsdk_flight(api_port, log), 150.0))
+            out = asyncio.run(asyncio.wait_for(_mavsdk_flight(stack.fc.ports["api"], log), 150.0))
         except BaseException:
             print("MAVSDK steps done:", log, "\nFC said:", stack.gcs.texts(), file=sys.stderr)
             raise
@@ -141,14 +142,14 @@ def _mavproxy_exe() -> str:
 
 def test_mavproxy_downloads_every_parameter(tmp_path):
     exe = _mavproxy_exe()
-    port = free_udp_port()
     tlog = tmp_path / "run.tlog"
-    with Stack(tmp_path / "stack", gcs_port=port) as stack:
+    with Stack(tmp_path / "stack") as stack:
+        port = stack.fc.ports["gcs"]  # MAVProxy is a second ground station on the GCS link
         expected = len(PARAMETERS)  # the FC's whole table
         out_path = tmp_path / "mavproxy.out"
         with open(out_path, "wb") as out:
             proc = subprocess.Popen(
-                [sys.executable, exe, f"--master=udpin:127.0.0.1:{port}", "--daemon", f"--logfile={tlog}",
+                [sys.executable, exe, f"--master=udpout:127.0.0.1:{port}", "--daemon", f"--logfile={tlog}",
                  f"--state-basedir={tmp_path}", "--source-system=255"],
                 cwd=tmp_path, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
                 env={**os.environ, "MAVLINK20": "1"})

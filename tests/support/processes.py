@@ -1,25 +1,21 @@
-"""Start the real processes for tests: free ports, port files, bounded waits, clean shutdown."""
+"""Start the real processes for tests: free ports, port files, bounded waits, clean shutdown.
+
+No port is ever chosen here for another process to bind: the plant and the FC bind port 0 and
+write the ports they got to a file, and a socket of ours that the FC sends to (the GCS peer's)
+is bound to port 0 before the FC starts and its port passed on. (Probing for a free port and
+closing it before someone else binds it is a race with every other test on the machine.)"""
 
 from __future__ import annotations
 
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-def free_udp_port() -> int:
-    """A loopback UDP port free now, for a peer that binds it itself (a client's udpin://, a
-    listen port no one sends to)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def wait_for_file(path: Path, timeout_s: float, proc: subprocess.Popen | None = None) -> str:
@@ -78,8 +74,9 @@ class PlantProcess:
 
 
 class FcProcess:
-    """`python -m fc` on free loopback ports, talking to `plant_port`; its GCS link sends to
-    `gcs_port` (a GcsPeer's port), its API link to `api_port` (MAVSDK's udpin port)."""
+    """`python -m fc` on free loopback ports (in `ports`: "gcs", "api", "plant_local"), talking
+    to `plant_port`; its GCS link sends to `gcs_port` (a GcsPeer's port), its API link to
+    `api_port` (0: to no one until a client speaks to it, as MAVSDK's udpout:// does)."""
 
     def __init__(self, tmp: Path, plant_port: int, gcs_port: int, api_port: int, *args: str,
                  log: bool = True, quiet: bool = True) -> None:
@@ -123,37 +120,24 @@ class FcProcess:
 
 
 class Stack:
-    """Plant (lockstep) + FC + a pymavlink GCS peer, all on free loopback ports, logs under
-    `tmp`. `plant_args` go to the plant (e.g. IN_AIR_2M), `fc_args` to the FC (with
-    "--script-hold" the clock stands still, costing no CPU, until `gcs.advance(s)`). `api_port`: the
-    port the FC's API link sends to (default: a sink socket held open here, so no other test's
-    client can be reached by accident). `gcs_port`: where the GCS link sends instead of the peer
-    (a real ground station's port); the peer then listens on the API link."""
+    """Plant (lockstep) + FC + a GCS peer (tests/support/fc_peer.py) on the FC's GCS link, all
+    on free loopback ports, logs under `tmp`. `plant_args` go to the plant (e.g. IN_AIR_2M),
+    `fc_args` to the FC (with "--script-hold" the clock stands still, costing no CPU, until
+    `gcs.advance(s)`). The FC's API link sends to no one until a client speaks to it, so no
+    other test's client can be reached by accident; a real client connects to the FC's ports
+    (`fc.ports["api"]`, `fc.ports["gcs"]`) as to a remote PX4, from a port its own OS picks."""
 
-    def __init__(self, tmp: Path, plant_args: tuple[str, ...] = (), fc_args: tuple[str, ...] = (),
-                 api_port: int | None = None, gcs_port: int | None = None) -> None:
-        from sitl_common.mavlink_io import UdpEndpoint
+    def __init__(self, tmp: Path, plant_args: tuple[str, ...] = (), fc_args: tuple[str, ...] = ()) -> None:
         from tests.support.fc_peer import GcsPeer
 
-        if api_port is not None and gcs_port is not None:
-            raise ValueError("give api_port or gcs_port, not both")
         tmp.mkdir(parents=True, exist_ok=True)
         (tmp / "plant").mkdir(exist_ok=True)
         (tmp / "fc").mkdir(exist_ok=True)
-        self._sink = None
         self.plant = PlantProcess(tmp / "plant", *plant_args)
         self.gcs = GcsPeer()
-        if gcs_port is not None:  # a real ground station (MAVProxy) on the GCS link: the peer takes the API link
-            api_port = self.gcs.port
-        else:
-            gcs_port = self.gcs.port
-            if api_port is None:
-                self._sink = UdpEndpoint()
-                api_port = self._sink.address[1]
-        self.api_port, self.gcs_port = api_port, gcs_port
         try:
-            self.fc = FcProcess(tmp / "fc", self.plant.port, gcs_port, api_port, *fc_args)
-            self.gcs.wait_connected(30.0)
+            self.fc = FcProcess(tmp / "fc", self.plant.port, self.gcs.port, 0, *fc_args)
+            self.gcs.connect(30.0)
             if "--script-hold" in fc_args:
                 self.gcs.horizon_ms = -1  # held before step 0: nothing runs until gcs.advance()
             else:
@@ -170,8 +154,6 @@ class Stack:
             fc.terminate()
         self.gcs.close()
         self.plant.terminate()
-        if self._sink is not None:
-            self._sink.close()
 
     def __enter__(self) -> "Stack":
         return self

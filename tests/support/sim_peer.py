@@ -1,5 +1,7 @@
 """A minimal pymavlink peer of the plant: the flight controller's side of PX4's simulator
-protocol, driven step by step from the test (no controller logic)."""
+protocol, driven step by step from the test (no controller logic). Sensor bursts become
+`Step`s; everything else (ACKs, PARAM_VALUE, STATUSTEXT) goes to the product's message history
+(ground/link.py), whose waits cannot miss a message."""
 
 from __future__ import annotations
 
@@ -7,8 +9,11 @@ import selectors
 import time
 from dataclasses import dataclass, field
 
+from ground.link import MessageHistory
 from sitl_common.mavlink_io import UdpEndpoint, make_codec, mavlink
 from sitl_common.sim_protocol import ARMED_MODE_FLAG, HIL_MODE_FLAG, LOCKSTEP_FLAG
+
+STEP_COMPANIONS = ("ODOMETRY", "RAW_RPM", "HIL_GPS", "HIL_STATE_QUATERNION")
 
 
 @dataclass
@@ -20,14 +25,15 @@ class Step:
         return self.messages[kind][0]
 
 
-class SimPeer:
+class SimPeer(MessageHistory):
     def __init__(self, plant_address: tuple[str, int], system_id: int = 1, component_id: int = 1) -> None:
+        super().__init__()
         self.endpoint = UdpEndpoint()
         self.codec = make_codec(system_id, component_id)
         self.plant = plant_address
         self.selector = selectors.DefaultSelector()
         self.selector.register(self.endpoint.sock, selectors.EVENT_READ)
-        self.other: list = []  # non-sensor messages received (ACKs, PARAM_VALUE, STATUSTEXT)
+        self._pending: Step | None = None  # the newest sensor burst, not yet returned by next_step
         self.last_time_usec = -1
         self.last_actuation = None
 
@@ -38,36 +44,33 @@ class SimPeer:
         self.send(mavlink.MAVLink_heartbeat_message(
             mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, mavlink.MAV_STATE_STANDBY, 3))
 
-    def receive(self, timeout_s: float) -> list:
-        """Messages of the datagrams that arrive within timeout_s (at least one datagram)."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                return []
-            if self.selector.select(timeout=remaining):
-                out = []
-                while (d := self.endpoint.receive()) is not None:
-                    out.extend(self.codec.parse_buffer(d.data) or [])
-                if out:
-                    return out
+    def _receive(self, timeout_s: float) -> None:
+        """Sort the datagrams pending once one has arrived (or timeout_s has passed): a
+        HIL_SENSOR starts a step, its companions join it, the rest goes to the history."""
+        if timeout_s <= 0 or not self.selector.select(timeout=timeout_s):
+            return
+        other = []
+        while (d := self.endpoint.receive()) is not None:
+            for msg in self.codec.parse_buffer(d.data) or []:
+                kind = msg.get_type()
+                if kind == "HIL_SENSOR":
+                    self._pending = Step(msg.time_usec, {"HIL_SENSOR": [msg]})
+                elif kind in STEP_COMPANIONS and self._pending is not None:
+                    self._pending.messages.setdefault(kind, []).append(msg)
+                else:
+                    other.append(msg)
+        if other:
+            self.append(other)
+
+    def _pump(self, timeout_s: float) -> None:
+        self._receive(timeout_s)
 
     def next_step(self, timeout_s: float = 10.0, skip_resent: bool = True) -> Step:
         """Wait for the next sensor burst (one HIL_SENSOR and its companions)."""
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            for msg in self.receive(deadline - time.monotonic()):
-                kind = msg.get_type()
-                if kind == "HIL_SENSOR":
-                    step = Step(msg.time_usec, {"HIL_SENSOR": [msg]})
-                    self._pending = step
-                elif kind in ("ODOMETRY", "RAW_RPM", "HIL_GPS", "HIL_STATE_QUATERNION") and getattr(self, "_pending", None):
-                    self._pending.messages.setdefault(kind, []).append(msg)
-                else:
-                    self.other.append(msg)
-            step = getattr(self, "_pending", None)
+        while True:
+            step, self._pending = self._pending, None
             if step is not None:
-                self._pending = None
                 if skip_resent and step.time_usec <= self.last_time_usec:
                     # The plant re-sent a step we already answered (our answer was late or lost):
                     # answer it again, as a flight controller must, and wait for the next one.
@@ -76,7 +79,10 @@ class SimPeer:
                     continue
                 self.last_time_usec = step.time_usec
                 return step
-        raise TimeoutError("no sensor step from the plant")
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise TimeoutError(f"no sensor step from the plant within {timeout_s:g} s")
+            self._receive(remaining)
 
     def actuate(self, time_usec: int, controls: list[float], armed: bool = True) -> None:
         mode = HIL_MODE_FLAG | (ARMED_MODE_FLAG if armed else 0)
@@ -86,15 +92,6 @@ class SimPeer:
             self.last_actuation = msg
         self.send(msg)
 
-    def wait_for(self, kind: str, timeout_s: float = 5.0, predicate=lambda m: True):
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            for i, msg in enumerate(self.other):
-                if msg.get_type() == kind and predicate(msg):
-                    return self.other.pop(i)
-            for msg in self.receive(min(0.05, max(0.0, deadline - time.monotonic()))):
-                self.other.append(msg)
-        raise TimeoutError(f"no {kind} within {timeout_s} s")
-
     def close(self) -> None:
+        self.selector.close()
         self.endpoint.close()
