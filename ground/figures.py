@@ -303,32 +303,30 @@ def _sweep_line(rows, axis, controllers, metric, title, path: Path) -> Path:
 
 
 def _sweep_map(rows, axes, controllers, metric, title, path: Path) -> Path:
-    xs = sorted({float(r[axes[0]]) for r in rows})
-    ys = sorted({float(r[axes[1]]) for r in rows})
-    fig = _figure((4.2 * len(controllers) + 0.8, 4), wspace_in=0.9)
-    panels = fig.subplots(1, len(controllers), squeeze=False)[0]
-    values = [_sweep_value(r, metric) for r in rows]
-    finite = [v for v in values if math.isfinite(v) and v > 0]
-    vmin, vmax = (min(finite), max(finite)) if finite else (1e-3, 1.0)
+    """One panel per controller: each flown point a square coloured by `metric` (log scale),
+    a lost point a red ×. Points, not cells: a bisection's points do not fill a grid."""
     from matplotlib.colors import LogNorm
 
+    fig = _figure((4.2 * len(controllers) + 0.8, 4), wspace_in=0.9)
+    panels = fig.subplots(1, len(controllers), squeeze=False)[0]
+    finite = [v for v in (_sweep_value(r, metric) for r in rows) if math.isfinite(v) and v > 0]
+    vmin, vmax = (min(finite), max(finite)) if finite else (1e-3, 1.0)
+    norm = LogNorm(vmin, max(vmax, vmin * 1.01))
+    image = None
     for ax, c in zip(panels, controllers):
-        grid = np.full((len(ys), len(xs)), math.nan)
-        lost = np.zeros_like(grid, dtype=bool)
-        for r in rows:
-            if r.get("controller", "") != c:
-                continue
-            i, j = ys.index(float(r[axes[1]])), xs.index(float(r[axes[0]]))
-            grid[i, j] = _sweep_value(r, metric)
-            lost[i, j] = r["crashed"] == "true"
-        image = ax.pcolormesh(xs, ys, np.where(lost, np.nan, grid), norm=LogNorm(vmin, max(vmax, vmin * 1.01)),
-                              shading="nearest")
-        for i, j in zip(*np.nonzero(lost)):
-            ax.plot(xs[j], ys[i], "x", color="red", ms=7)
+        mine = [r for r in rows if r.get("controller", "") == c]
+        flew = [r for r in mine if r["crashed"] != "true" and math.isfinite(_sweep_value(r, metric))]
+        lost = [r for r in mine if r["crashed"] == "true"]
+        if flew:
+            image = ax.scatter([float(r[axes[0]]) for r in flew], [float(r[axes[1]]) for r in flew],
+                               c=[_sweep_value(r, metric) for r in flew], norm=norm, marker="s", s=60)
+        ax.plot([float(r[axes[0]]) for r in lost], [float(r[axes[1]]) for r in lost], "x", color="red", ms=7)
         ax.set_xlabel(axes[0])
         ax.set_ylabel(axes[1])
+        ax.grid(alpha=0.3)
         ax.set_title(f"{c} ({metric}; × lost)" if c else metric, y=1.0, fontsize=9)
-    fig.colorbar(image, ax=list(panels))
+    if image is not None:
+        fig.colorbar(image, ax=list(panels))
     if title:
         fig.suptitle(title, fontsize=9)
     return _save(fig, path)
