@@ -143,8 +143,9 @@ def _connect(args):
     try:
         link.connect(args.timeout)
     except LinkTimeout:
+        port = link.port  # (the one bound: --listen-port 0 lets the OS choose)
         link.close()
-        raise TimeoutError(f"no flight controller heard on UDP {args.listen_port} within {args.timeout:g} s "
+        raise TimeoutError(f"no flight controller heard on UDP {port} within {args.timeout:g} s "
                            "(start one: python -m fc --plant 127.0.0.1:4560)")
     return link
 
