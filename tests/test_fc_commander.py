@@ -17,6 +17,8 @@ from fc.vehicle.commander import (
     EventKind,
     LandedState,
     OutputMode,
+    Severity,
+    State,
 )
 from fc.vehicle.modes import FlightMode
 from fc.vehicle.reference import FullStateFollower, SmoothTarget, braking_speed_m_s
@@ -552,3 +554,36 @@ def test_offboard_from_the_ground_lifts_off():
     _stream(sim, up, 6.0, period_us=50_000)
     assert EventKind.LIFTOFF in sim.kinds() and sim.cmd.landed_state is LandedState.IN_AIR
     assert sim.est.position_ned_m[2] == pytest.approx(-2.0, abs=0.01)
+
+
+@pytest.mark.parametrize("mode", [FlightMode.LAND, FlightMode.POSCTL])
+def test_offboard_loss_takes_the_configured_action(mode):
+    """COM_OBL_RC_ACT chooses the failsafe's mode (fc/vehicle/failsafe.py); the operator's next
+    mode change clears the failsafe."""
+    sim = _airborne(dataclasses.replace(CFG, offboard_loss_mode=mode))
+    sim.cmd.offboard_setpoint(_pos(0.0), sim.t)
+    assert sim.cmd.set_mode(FlightMode.OFFBOARD, sim.t, sim.est) == (True, "")
+    assert sim.run(2.0, until=lambda s: s.cmd.mode is not FlightMode.OFFBOARD)
+    assert sim.cmd.mode is mode and sim.cmd.failsafe_active and not sim.cmd.on_ground
+    lost = sim.event(EventKind.OFFBOARD_LOST)
+    assert (lost.text, lost.severity) == (f"Offboard lost: switching to {mode.display_name}", Severity.WARNING)
+    assert sim.cmd.set_mode(FlightMode.HOLD, sim.t, sim.est) == (True, "") and not sim.cmd.failsafe_active
+
+
+def test_a_flight_walks_the_states():
+    """Takeoff, Hold, Land, touchdown, auto-disarm, as the commander's states."""
+    sim = Sim(CFG)
+    states = [sim.cmd.state]
+
+    def seen(s):
+        if s.cmd.state is not states[-1]:
+            states.append(s.cmd.state)
+
+    sim.run(0.1, until=seen)
+    sim.cmd.takeoff(sim.t)
+    sim.cmd.arm(sim.t, sim.est)
+    seen(sim)  # armed on the ground in Takeoff: the next step starts the climb
+    sim.run(10.0, until=lambda s: seen(s) or s.cmd.mode is FlightMode.HOLD)
+    sim.cmd.land(sim.t, sim.est)
+    sim.run(15.0, until=lambda s: seen(s) or not s.cmd.armed)
+    assert states == [State.INIT, State.DISARMED, State.IDLE, State.FLYING, State.IDLE, State.DISARMED]

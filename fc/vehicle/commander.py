@@ -6,6 +6,17 @@ commands into calls here, and drains ``drain_events()`` into STATUSTEXT and the 
 Time is the FC clock in µs (simulated time in lockstep); nothing here reads a clock, so a run is
 deterministic given its inputs.
 
+Structure (docs/commander.md draws it), as PX4 splits its commander:
+
+* fc/vehicle/commander_states.py: the state machine as data. States (arming × flight phase:
+  INIT, DISARMED, DISARMED_IN_AIR, IDLE, LIFTOFF, FLYING), triggers (commands and detections),
+  the transition table (state, trigger) → guards, next state, actions or a refusal, and the
+  mode table (what each FlightMode needs and does).
+* this module: the interpreter of those tables (`Commander._fire`: every state change goes
+  through it), the guards and actions they name, the step, and the reference generators.
+* fc/vehicle/land_detector.py: landing and liftoff detection, auto-disarm timers.
+* fc/vehicle/failsafe.py: the failsafe checks (offboard loss) and their configured actions.
+
 Behaviour, and where it follows or departs from PX4:
 
 * Arming (MAV_CMD_COMPONENT_ARM_DISARM): refused when the estimate is stale (IMU, odometry and
@@ -16,7 +27,7 @@ Behaviour, and where it follows or departs from PX4:
   set where the vehicle arms (PX4 sets home on arming).
 * Disarm: refused in the air unless forced (PX4: "Disarming denied: not landed"). Auto-disarm
   COM_DISARM_LAND s after landing is detected and COM_DISARM_PRFLT s after arming without a
-  takeoff (≤ 0 disables either, as in fc/vehicle/params.py).
+  takeoff (≤ 0 disables either, as in fc/params/specs/failsafe.toml).
 * Modes: Hold and Position brake to a stop from the current reference state and hold there
   (PX4's Hold also brakes and holds; PX4 restarts its smoothing from the *vehicle* state, this FC
   from the *reference* state, so the reference stays continuous; the two differ by the tracking
@@ -29,7 +40,7 @@ Behaviour, and where it follows or departs from PX4:
   falls back to COM_OBL_RC_ACT (Hold by default) once the stream is older than COM_OF_LOSS_T
   (strictly older, by FC time): no setpoint has *arrived* for that long, or the setpoint in
   force applies since longer (`SetpointTimeline.fresh`). Judging arrivals keeps a scripted
-  queue that reaches far ahead from hiding a link that went silent.
+  queue that reaches far ahead from hiding a link that went silent (fc/vehicle/failsafe.py).
 * Landing detection (PX4's land detector idea; the FC does not know the ground height): landed
   once, for ``land_detect_time_s`` without interruption (LNDMC_TRIG_TIME), the vertical speed is
   below ``land_detect_vz_max_m_s``, the horizontal below ``land_detect_vxy_max_m_s`` and the
@@ -37,16 +48,17 @@ Behaviour, and where it follows or departs from PX4:
   in the air cannot sit still on low thrust. If the hover rotor speed is not configured (NaN),
   "low thrust" is replaced by "the reference is at least ``land_detect_ref_gap_m`` below the
   vehicle" (it was commanded down and did not follow). The accelerometer cannot tell hover from
-  ground contact (both read −g), so it is not used. Disabled during Takeoff.
+  ground contact (both read −g), so it is not used. Disabled during Takeoff
+  (fc/vehicle/land_detector.py).
 * Rotors (``output_mode``): STOPPED when disarmed; IDLE when armed on the ground (before takeoff,
   after landing; the FC should command idle rotor speeds and reset its controllers, as PX4 spins
   at idle and its position controller outputs no thrust when landed); CONTROL otherwise, including
-  Offboard on the ground (the stream may lift the vehicle; it counts as airborne once it has
-  climbed ``liftoff_height_m`` above where it stood).
-* Airborne start (the paper's scenarios start in the air at rest, rotors at hover):
-  ``initialise`` sets the landed state from ``airborne_start`` or from rotor speeds above
-  ``land_detect_thrust_ratio`` of hover; arming in the air then holds the current position,
-  continuing from the estimate's velocity.
+  Offboard on the ground (state LIFTOFF: the stream may lift the vehicle; it counts as airborne
+  once it has climbed ``liftoff_height_m`` above where it stood).
+* Airborne start (the paper's scenarios start in the air at rest, rotors at hover): the first
+  step (or ``initialise``) sets the landed state from ``airborne_start`` or from rotor speeds
+  above ``land_detect_thrust_ratio`` of hover; arming in the air then holds the current
+  position, continuing from the estimate's velocity.
 
 The reference is continuous in P, V, A (and ψ, ψ̇, ψ̈) across every mode switch and setpoint,
 except by design: when control starts (takeoff, arming in the air, offboard on the ground) it
@@ -60,14 +72,41 @@ import dataclasses
 import enum
 import math
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
 from fc.state import Estimate, Reference
 from fc.vehicle import offboard_follow as of
+from fc.vehicle.commander_states import (
+    DETECTIONS,
+    MODES,
+    ROWS,
+    Action,
+    CommanderEvent,
+    EventKind,
+    Go,
+    Guard,
+    Guidance,
+    LandedState,
+    OutputMode,
+    Reply,
+    Request,
+    Severity,
+    State,
+    Trigger,
+    When,
+)
+from fc.vehicle.failsafe import FailsafeCheck, OffboardLoss
+from fc.vehicle.land_detector import AutoDisarm, LandDetector
 from fc.vehicle.modes import FlightMode
 from fc.vehicle.reference import FullStateFollower, SmoothingConfig, SmoothTarget
 from fc.vehicle.setpoints import OffboardSetpoint, SetpointKind, SetpointTimeline
+
+__all__ = [
+    "FORCE_MAGIC", "Commander", "CommanderConfig", "CommanderEvent", "EventKind", "LandedState", "OutputMode",
+    "Severity", "State",
+]
 
 _EST = Estimate.RECORD
 # Where the compiled steady step finds the estimate's fields (fc.vehicle.offboard_follow).
@@ -75,55 +114,6 @@ _EST_SLOTS = np.array([_EST.span("estimate.position_ned_m").start, _EST.span("es
                        _EST.span("estimate.rotor_speed_rad_s").start], dtype=np.int64)
 
 FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 that forces arming/disarming
-
-
-class LandedState(enum.IntEnum):
-    """MAV_LANDED_STATE, as EXTENDED_SYS_STATE reports it."""
-
-    UNDEFINED = 0
-    ON_GROUND = 1
-    IN_AIR = 2
-    TAKEOFF = 3
-    LANDING = 4
-
-
-class OutputMode(enum.Enum):
-    STOPPED = "stopped"  # disarmed: rotors off
-    IDLE = "idle"  # armed on the ground: idle rotor speed, controllers reset
-    CONTROL = "control"  # the cascade tracks ``Reference``
-
-
-class Severity(enum.IntEnum):
-    """MAV_SEVERITY, for STATUSTEXT."""
-
-    EMERGENCY = 0
-    ALERT = 1
-    CRITICAL = 2
-    ERROR = 3
-    WARNING = 4
-    NOTICE = 5
-    INFO = 6
-    DEBUG = 7
-
-
-class EventKind(enum.Enum):
-    ARMED = "armed"
-    DISARMED = "disarmed"
-    AUTO_DISARMED = "auto_disarmed"
-    MODE_CHANGED = "mode_changed"
-    OFFBOARD_LOST = "offboard_lost"
-    TAKEOFF_STARTED = "takeoff_started"
-    TAKEOFF_COMPLETE = "takeoff_complete"
-    LIFTOFF = "liftoff"
-    LANDED = "landed"
-
-
-@dataclass(frozen=True)
-class CommanderEvent:
-    time_us: int
-    kind: EventKind
-    text: str  # ≤ 50 characters: one STATUSTEXT
-    severity: Severity
 
 
 @dataclass(frozen=True)
@@ -169,8 +159,21 @@ class CommanderConfig:
         return min(self.max_accel_up_m_s2, self.max_accel_down_m_s2)
 
 
-_SMOOTH = "smooth"
-_FOLLOW = "follow"
+class Generator(enum.Enum):
+    """What produces one part of the reference (translation, heading); None: nothing yet, the
+    reference was reset to the vehicle's state and the next run configures the mode's."""
+
+    SMOOTH = enum.auto()  # SmoothTarget: jerk-limited toward a position or velocity target
+    FOLLOW = enum.auto()  # FullStateFollower: offboard full-state setpoints
+
+
+# Module-level names for the members the step compares (an enum member looked up on its class
+# costs ~0.5 µs in CPython 3.11; the step compares a dozen).
+_INIT, _DISARMED_IN_AIR, _LIFTOFF, _FLYING = State.INIT, State.DISARMED_IN_AIR, State.LIFTOFF, State.FLYING
+_SMOOTH, _FOLLOW = Generator.SMOOTH, Generator.FOLLOW
+_G_CLIMB, _G_DESCEND, _G_OFFBOARD = Guidance.CLIMB, Guidance.DESCEND, Guidance.OFFBOARD
+_OFFBOARD, _HOLD = FlightMode.OFFBOARD, FlightMode.HOLD
+_FULL_STATE, _POSITION = SetpointKind.FULL_STATE, SetpointKind.POSITION
 
 
 class Commander:
@@ -185,16 +188,23 @@ class Commander:
         self._ints[of.CI_OFFBOARD_SEQ] = -1
         self._steady = False  # the last step ended in the state the compiled step continues
         self.steady = False  # the last step was the compiled one: no state but the generators' changed
+        self._timeline = SetpointTimeline()
+        self._land = LandDetector(config)
+        self._auto_disarm = AutoDisarm()
+        self._offboard = OffboardLoss(self._timeline)
+        self._failsafes: tuple[FailsafeCheck, ...] = (self._offboard,)
+        self._watch = {m: tuple(c for c in self._failsafes if c.watches(m)) for m in FlightMode}
         self._cfg = config
         self._apply_config(config)
-        self._armed = False
-        self._mode = FlightMode.HOLD
-        self._on_ground = True
-        self._initialised = False
-        self._control_active = False
+        # The state machine: state, mode (and what it means), the failsafe in force.
+        self._state = State.INIT
+        self._detections = DETECTIONS[State.INIT]
+        self._mode = _HOLD
+        self._spec = MODES[_HOLD]
+        self._watching = self._watch[_HOLD]  # the failsafes that watch the mode in force
+        self._failsafe: FailsafeCheck | None = None  # set by a failsafe, cleared by the operator
         self._home_ned: np.ndarray | None = None
         self._events: list[CommanderEvent] = []
-        self._timeline = SetpointTimeline()
         self._ref = Reference() if reference is None else reference
         # The generators write straight into the reference: rows p, v, a of the three axes, and
         # of the heading (views of its bus).
@@ -208,7 +218,6 @@ class Commander:
         self.home_version = 0  # counts changes of home (the vehicle re-derives its geodetic home)
         self._ref_time_us = 0
         self._last_position = np.zeros(3)  # from the last estimate seen (for commands between steps)
-        self._ground_z_m = 0.0  # NED z where the vehicle last stood (armed or landed)
         self._smooth = SmoothTarget(3, config.smoothing)
         self._yaw_smooth = SmoothTarget(1, config.smoothing, wrap=True)
         blend = dataclasses.replace(config.smoothing, bandwidth_rad_s=config.offboard_blend_rad_s)
@@ -220,19 +229,17 @@ class Commander:
         )
         self._yaw_follow = FullStateFollower(1, blend, wrap=True)
         self._yaw_follow.set_limits(config.yaw_rate_max_rad_s, config.yaw_accel_max_rad_s2, config.yaw_jerk_max_rad_s3)
-        self._trans_gen: str | None = None
-        self._yaw_gen: str | None = None
+        self._trans_gen: Generator | None = None
+        self._yaw_gen: Generator | None = None
         self._offboard_seq = None
+        # The offboard intake's memory: Offboard was entered and no setpoint applied since (the
+        # first one may apply without blending, `offboard_entry_blend`).
         self._offboard_entry = False
-        self._armed_time_us = 0
-        self._took_off = False
-        self._landed_time_us = 0
-        self._land_candidate_since_us: int | None = None
+        # Targets of the guidance (Takeoff's point and altitude, Hold's point and heading).
         self._takeoff_rel_alt_m = config.takeoff_alt_m
         self._takeoff_target = np.full(3, math.nan)
         self._hold_target: np.ndarray | None = None
         self._hold_yaw = math.nan
-        self._failsafe = False
         self._last_yaw_setpoint = None
 
     # ================================================================== status
@@ -248,9 +255,11 @@ class Commander:
 
     def _apply_config(self, config: CommanderConfig) -> None:
         self._steady = False
-        self._loss_timeout_us = int(round(config.offboard_loss_timeout_s * 1e6))
         self._estimate_max_age_us = int(round(config.estimate_max_age_s * 1e6))
-        self._ints[of.CI_LOSS_TIMEOUT] = self._loss_timeout_us
+        for check in self._failsafes:
+            check.configure(config)
+        self._land.configure(config)
+        self._ints[of.CI_LOSS_TIMEOUT] = self._offboard.timeout_us
         f = self._floats
         f[of.CF_LAND_VZ], f[of.CF_LAND_VXY] = config.land_detect_vz_max_m_s, config.land_detect_vxy_max_m_s
         f[of.CF_LAND_RATIO], f[of.CF_HOVER] = config.land_detect_thrust_ratio, config.hover_rotor_speed_rad_s
@@ -287,8 +296,13 @@ class Commander:
             self._ints[of.CI_YAW_SP_TIME], self._floats[of.CF_YAW_SP_RATE] = value
 
     @property
+    def state(self) -> State:
+        """Arming × flight phase (fc/vehicle/commander_states.py)."""
+        return self._state
+
+    @property
     def armed(self) -> bool:
-        return self._armed
+        return self._state.armed
 
     @property
     def mode(self) -> FlightMode:
@@ -296,29 +310,24 @@ class Commander:
 
     @property
     def on_ground(self) -> bool:
-        return self._on_ground
+        return self._state.on_ground
 
     @property
     def landed_state(self) -> LandedState:
-        if self._on_ground:
-            return LandedState.ON_GROUND
-        if self._mode is FlightMode.TAKEOFF:
-            return LandedState.TAKEOFF
-        if self._mode is FlightMode.LAND:
-            return LandedState.LANDING
-        return LandedState.IN_AIR
+        return LandedState.ON_GROUND if self._state.on_ground else self._spec.in_air
 
     @property
     def failsafe_active(self) -> bool:
         """An automatic failsafe (offboard loss) chose the mode; cleared by the operator's next
         mode change, takeoff or arming (HEARTBEAT system_status CRITICAL while set, as PX4)."""
-        return self._failsafe
+        return self._failsafe is not None
 
     @property
     def output_mode(self) -> OutputMode:
-        if not self._armed:
+        state = self._state
+        if not state.armed:
             return OutputMode.STOPPED
-        return OutputMode.CONTROL if self._control_active else OutputMode.IDLE
+        return OutputMode.CONTROL if state.controlled else OutputMode.IDLE
 
     @property
     def home_position_ned_m(self) -> np.ndarray | None:
@@ -343,122 +352,49 @@ class Commander:
     # ================================================================== commands
     def initialise(self, now_us: int, estimate: Estimate) -> None:
         """Landed state at start-up: in the air if configured so or if the rotors already turn
-        near hover (a scenario that starts airborne). Called by the first ``step`` if not before."""
-        self._steady = False
-        self._initialised = True
-        self._remember(estimate)
-        airborne = self._starts_airborne(estimate)
-        self._on_ground = not airborne
-        self._reset_reference(now_us, estimate, keep_velocity=airborne)
+        near hover (a scenario that starts airborne). Called by the first ``step`` if not before;
+        once the state is known, nothing."""
+        if self._state is _INIT:
+            self._fire(Trigger.INITIALISED, Request(now_us, estimate))
 
     def prearm_check(self, now_us: int, estimate: Estimate, force: bool = False) -> tuple[bool, str]:
-        """The arming checks without arming (SYS_STATUS PREARM_CHECK, MAVSDK's is_armable)."""
-        if not estimate.valid(now_us, self._max_age_us):
-            return False, "Arming denied: estimate not fresh"
-        in_air = not (self._on_ground if self._initialised else not self._starts_airborne(estimate))
-        if in_air and not (force or self._cfg.airborne_start):
-            return False, "Arming denied: in air (force to arm)"
-        if not force:
-            tilt = _tilt_rad(estimate.quaternion)
-            if tilt > self._cfg.arm_max_tilt_rad:
-                return False, f"Arming denied: tilt {math.degrees(tilt):.0f} deg"
-        if self._mode is FlightMode.LAND and not in_air:
-            return False, "Arming denied: Land mode"
-        if self._mode is FlightMode.OFFBOARD and not self._offboard_fresh(now_us):
-            return False, "Arming denied: no offboard setpoints"
-        return True, ""
+        """The arming checks without arming (SYS_STATUS PREARM_CHECK, MAVSDK's is_armable): the
+        guards of the arming row of the disarmed state the vehicle is in, or would be in."""
+        state = self._state
+        if state.armed:
+            state = State.DISARMED if state.on_ground else State.DISARMED_IN_AIR
+        request = Request(now_us, estimate)
+        outcome = self._select(state, Trigger.ARM_FORCED if force else Trigger.ARM, request)
+        assert isinstance(outcome, Go)
+        return self._check(outcome.needs, request)
 
     def arm(self, now_us: int, estimate: Estimate, force: bool = False) -> tuple[bool, str]:
         """MAV_CMD_COMPONENT_ARM_DISARM param1 = 1 (``force``: param2 = 21196)."""
-        if self._armed:
-            return True, "already armed"
-        self._steady = False
-        ok, reason = self.prearm_check(now_us, estimate, force)
-        if not ok:
-            return False, reason
-        if not self._initialised:
-            self.initialise(now_us, estimate)
-        self._remember(estimate)
-        in_air = not self._on_ground
-        self._armed = True
-        self._failsafe = False
-        self._armed_time_us = now_us
-        self._took_off = in_air
-        self._land_candidate_since_us = None
-        self._home_ned = np.array(estimate.position_ned_m, dtype=float)
-        self.home_version += 1
-        self._ground_z_m = float(estimate.position_ned_m[2])
-        self._emit(now_us, EventKind.ARMED, "Armed" + (" in air" if in_air else ""), Severity.INFO)
-        if in_air:
-            self._start_control(now_us, estimate, keep_velocity=True)
-        else:
-            self._reset_reference(now_us, estimate, keep_velocity=False)
-        return True, ""
+        return self._fire(Trigger.ARM_FORCED if force else Trigger.ARM, Request(now_us, estimate))
 
     def disarm(self, now_us: int, force: bool = False) -> tuple[bool, str]:
-        if not self._armed:
-            return True, "already disarmed"
-        if not self._on_ground and not force:
-            return False, "Disarming denied: not landed"
-        self._disarm(now_us, EventKind.DISARMED, "Disarmed" + ("" if self._on_ground else " in air (forced)"),
-                     Severity.INFO if self._on_ground else Severity.WARNING)
-        return True, ""
+        return self._fire(Trigger.DISARM_FORCED if force else Trigger.DISARM, Request(now_us))
 
     def set_mode(self, mode: FlightMode, now_us: int, estimate: Estimate) -> tuple[bool, str]:
         """A mode change asked by the ground station (SET_MODE, MAV_CMD_DO_SET_MODE)."""
-        if mode is self._mode:
-            return True, ""
-        if mode is FlightMode.TAKEOFF:
-            return self.takeoff(now_us)
-        if mode is FlightMode.OFFBOARD and not self._offboard_fresh(now_us):
-            return False, "Offboard denied: stream setpoints first"
-        if self._armed and not estimate.valid(now_us, self._max_age_us):
-            return False, f"{mode.display_name} denied: estimate not fresh"
-        self._failsafe = False  # the operator took over
-        self._enter_mode(mode, now_us)
-        return True, ""
+        return self._fire(Trigger.SET_MODE, Request(now_us, estimate, mode=mode))
 
     def takeoff(
         self, now_us: int, altitude_amsl_m: float = math.nan, home_alt_amsl_m: float = math.nan
     ) -> tuple[bool, str]:
         """MAV_CMD_NAV_TAKEOFF: param7 = AMSL altitude (QGC) or NaN (MAVSDK: MIS_TAKEOFF_ALT
         above home). Accepted while disarmed; the climb starts when armed."""
-        if math.isfinite(altitude_amsl_m):
-            if not math.isfinite(home_alt_amsl_m):
-                return False, "Takeoff denied: home altitude unknown"
-            rel = altitude_amsl_m - home_alt_amsl_m
-        else:
-            rel = self._cfg.takeoff_alt_m
-        if not rel > 0.0:
-            return False, f"Takeoff denied: altitude {rel:.1f} m above home"
-        self._takeoff_rel_alt_m = rel
-        self._steady = False
-        if not self._on_ground:
-            base = self._home_ned if self._home_ned is not None else self._last_position
-            self._takeoff_target = np.array([self._ref.position_ned_m[0], self._ref.position_ned_m[1], base[2] - rel])
-        self._failsafe = False
-        self._enter_mode(FlightMode.TAKEOFF, now_us)
-        return True, ""
+        return self._fire(Trigger.TAKEOFF, Request(now_us, altitude_amsl_m=altitude_amsl_m,
+                                                   home_alt_amsl_m=home_alt_amsl_m))
 
     def land(self, now_us: int, estimate: Estimate) -> tuple[bool, str]:
         """MAV_CMD_NAV_LAND (at the current position)."""
-        if self._mode is FlightMode.LAND:
-            return True, ""
-        return self.set_mode(FlightMode.LAND, now_us, estimate)
+        return self._fire(Trigger.LAND, Request(now_us, estimate, mode=FlightMode.LAND))
 
     def reposition(self, now_us: int, position_ned_m: np.ndarray, yaw_rad: float = math.nan) -> tuple[bool, str]:
         """MAV_CMD_DO_REPOSITION, already converted to local NED by the caller: fly to the point
         in Hold (PX4 does the same). NaN components keep the current reference value."""
-        if not self._armed or self._on_ground:
-            return False, "Reposition denied: not flying"
-        self._steady = False
-        target = np.where(np.isfinite(position_ned_m), position_ned_m, self._ref.position_ned_m).astype(float)
-        if self._mode is not FlightMode.HOLD:
-            self._enter_mode(FlightMode.HOLD, now_us, hold_target=target, hold_yaw=yaw_rad)
-        else:
-            self._hold_target, self._hold_yaw = target, yaw_rad
-            self._configure_mode()
-        return True, ""
+        return self._fire(Trigger.REPOSITION, Request(now_us, position_ned_m=position_ned_m, yaw_rad=yaw_rad))
 
     def offboard_setpoint(
         self, setpoint: OffboardSetpoint, now_us: int, apply_time_us: int | None = None
@@ -476,6 +412,183 @@ class Commander:
             return False
         self._timeline.current(now_us)
         return True
+
+    # ================================================================== the table's interpreter
+    def _fire(self, trigger: Trigger, request: Request) -> tuple[bool, str]:
+        """Handle a trigger as the transition table says (the only place the state changes)."""
+        outcome = self._select(self._state, trigger, request)
+        if isinstance(outcome, Reply):
+            return outcome.accepted, outcome.text
+        if not isinstance(outcome, Go):  # SameAs
+            return self._fire(outcome.trigger, request)
+        ok, reason = self._check(outcome.needs, request)
+        if not ok:
+            return ok, reason
+        self._steady = False
+        if outcome.to is not None:
+            self._state = outcome.to
+            self._detections = DETECTIONS[outcome.to]
+        for action in outcome.do:
+            self._ACTIONS[action](self, request)
+        return True, ""
+
+    def _select(self, state: State, trigger: Trigger, request: Request) -> Go | Reply:
+        for row in ROWS[state][trigger]:
+            if row.when is None or self._CONDITIONS[row.when](self, request):
+                return row.outcome
+        raise AssertionError("the table ends every alternative list unconditionally")
+
+    def _check(self, guards: tuple[Guard, ...], request: Request) -> tuple[bool, str]:
+        for guard in guards:  # in order: some work out what later ones and the actions read
+            if not self._GUARDS[guard](self, request):
+                return False, guard.value.format(r=request, c=self)
+        return True, ""
+
+    # ---------------------------------------------------------------- conditions (When)
+    def _starts_airborne(self, r: Request) -> bool:
+        return self._land.starts_airborne(r.estimate)
+
+    def _same_mode(self, r: Request) -> bool:
+        return r.mode is self._mode
+
+    def _to_takeoff(self, r: Request) -> bool:
+        return r.mode is FlightMode.TAKEOFF
+
+    # ---------------------------------------------------------------- guards
+    def _estimate_fresh(self, r: Request) -> bool:
+        return r.estimate.valid(r.now_us, self._estimate_max_age_us)
+
+    def _in_air_ok(self, r: Request) -> bool:
+        return self._cfg.airborne_start
+
+    def _level(self, r: Request) -> bool:
+        tilt = _tilt_rad(r.estimate.quaternion)
+        if tilt > self._cfg.arm_max_tilt_rad:
+            r.tilt_deg = math.degrees(tilt)
+            return False
+        return True
+
+    def _armable_mode(self, r: Request) -> bool:
+        return self._spec.arms_on_ground
+
+    def _stream_for_arming(self, r: Request) -> bool:
+        return not self._spec.needs_stream or self._offboard.fresh(r.now_us)
+
+    def _stream_for_mode(self, r: Request) -> bool:
+        return not MODES[r.mode].needs_stream or self._offboard.fresh(r.now_us)
+
+    def _home_alt_known(self, r: Request) -> bool:
+        return not (math.isfinite(r.altitude_amsl_m) and not math.isfinite(r.home_alt_amsl_m))
+
+    def _takeoff_alt_positive(self, r: Request) -> bool:
+        if math.isfinite(r.altitude_amsl_m):
+            r.takeoff_alt_m = r.altitude_amsl_m - r.home_alt_amsl_m
+        else:
+            r.takeoff_alt_m = self._cfg.takeoff_alt_m
+        return r.takeoff_alt_m > 0.0
+
+    # ---------------------------------------------------------------- actions
+    def _do_initialise(self, r: Request) -> None:
+        self._last_position[:] = r.estimate.position_ned_m
+        self._reset_reference(r.now_us, r.estimate, keep_velocity=not self._state.on_ground)
+
+    def _do_arm(self, r: Request) -> None:
+        now_us, estimate = r.now_us, r.estimate
+        self._last_position[:] = estimate.position_ned_m
+        in_air = not self._state.on_ground
+        self._failsafe = None
+        self._auto_disarm.arm(now_us, in_air)
+        self._land.stand(float(estimate.position_ned_m[2]))
+        self._home_ned = np.array(estimate.position_ned_m, dtype=float)
+        self.home_version += 1
+        self._emit(now_us, EventKind.ARMED, "Armed" + (" in air" if in_air else ""), Severity.INFO)
+        if in_air:
+            self._start_control(now_us, estimate, keep_velocity=True)
+        else:
+            self._reset_reference(now_us, estimate, keep_velocity=False)
+
+    def _stopped(self, r: Request, kind: EventKind, text: str, severity: Severity) -> None:
+        self._failsafe = None
+        self._land.restart()
+        self._emit(r.now_us, kind, text, severity)
+
+    def _do_disarm(self, r: Request) -> None:
+        self._stopped(r, EventKind.DISARMED, "Disarmed", Severity.INFO)
+
+    def _do_disarm_in_air(self, r: Request) -> None:
+        self._stopped(r, EventKind.DISARMED, "Disarmed in air (forced)", Severity.WARNING)
+
+    def _do_auto_disarm(self, r: Request) -> None:
+        self._stopped(r, EventKind.AUTO_DISARMED, r.reason, Severity.INFO)
+
+    def _do_set_mode(self, r: Request) -> None:
+        self._failsafe = None  # the operator took over
+        self._enter_mode(r.mode, r.now_us)
+
+    def _do_takeoff(self, r: Request) -> None:
+        rel = self._takeoff_rel_alt_m = r.takeoff_alt_m
+        if not self._state.on_ground:
+            base = self._home_ned if self._home_ned is not None else self._last_position
+            self._takeoff_target = np.array([self._ref.position_ned_m[0], self._ref.position_ned_m[1], base[2] - rel])
+        self._failsafe = None
+        self._enter_mode(FlightMode.TAKEOFF, r.now_us)
+
+    def _do_reposition(self, r: Request) -> None:
+        target = np.where(np.isfinite(r.position_ned_m), r.position_ned_m, self._ref.position_ned_m).astype(float)
+        if self._mode is not _HOLD:
+            self._enter_mode(_HOLD, r.now_us, hold_target=target, hold_yaw=r.yaw_rad)
+        else:
+            self._hold_target, self._hold_yaw = target, r.yaw_rad
+            self._configure_mode()
+
+    def _do_failsafe(self, r: Request) -> None:
+        check = r.failsafe
+        self._emit(r.now_us, check.event, check.text(), Severity.WARNING)
+        self._failsafe = check
+        self._enter_mode(check.mode, r.now_us)
+
+    def _do_start_climb(self, r: Request) -> None:
+        estimate = r.estimate
+        home = self._home_ned if self._home_ned is not None else np.array(estimate.position_ned_m, dtype=float)
+        p = estimate.position_ned_m
+        self._takeoff_target = np.array([p[0], p[1], home[2] - self._takeoff_rel_alt_m])
+        self._auto_disarm.taken_off = True
+        self._start_control(r.now_us, estimate, keep_velocity=False)
+        self._emit(r.now_us, EventKind.TAKEOFF_STARTED, f"Takeoff to {self._takeoff_rel_alt_m:.1f} m", Severity.INFO)
+
+    def _do_start_control(self, r: Request) -> None:
+        self._start_control(r.now_us, r.estimate, keep_velocity=False)
+
+    def _do_lifted_off(self, r: Request) -> None:
+        self._auto_disarm.taken_off = True
+        self._emit(r.now_us, EventKind.LIFTOFF, "Takeoff detected", Severity.INFO)
+
+    def _do_takeoff_complete(self, r: Request) -> None:
+        self._emit(r.now_us, EventKind.TAKEOFF_COMPLETE, "Takeoff complete", Severity.INFO)
+        self._enter_mode(_HOLD, r.now_us, hold_target=self._takeoff_target.copy())
+
+    def _do_touchdown(self, r: Request) -> None:
+        self._auto_disarm.landed_us = r.now_us
+        self._emit(r.now_us, EventKind.LANDED, "Landing detected", Severity.INFO)
+        self._reset_reference(r.now_us, r.estimate, keep_velocity=False)
+
+    _CONDITIONS: dict[When, Callable[[Commander, Request], bool]] = {
+        When.IN_AIR: _starts_airborne, When.SAME_MODE: _same_mode, When.TO_TAKEOFF: _to_takeoff,
+    }
+    _GUARDS: dict[Guard, Callable[[Commander, Request], bool]] = {
+        Guard.ESTIMATE: _estimate_fresh, Guard.IN_AIR_OK: _in_air_ok, Guard.LEVEL: _level,
+        Guard.ARMABLE_MODE: _armable_mode, Guard.STREAM: _stream_for_arming, Guard.MODE_STREAM: _stream_for_mode,
+        Guard.MODE_ESTIMATE: _estimate_fresh, Guard.HOME_ALT: _home_alt_known, Guard.TAKEOFF_ALT: _takeoff_alt_positive,
+    }
+    _ACTIONS: dict[Action, Callable[[Commander, Request], None]] = {
+        Action.INITIALISE: _do_initialise, Action.ARM: _do_arm, Action.DISARM: _do_disarm,
+        Action.DISARM_IN_AIR: _do_disarm_in_air, Action.AUTO_DISARM: _do_auto_disarm, Action.SET_MODE: _do_set_mode,
+        Action.TAKEOFF: _do_takeoff, Action.REPOSITION: _do_reposition, Action.FAILSAFE: _do_failsafe,
+        Action.START_CLIMB: _do_start_climb, Action.START_CONTROL: _do_start_control,
+        Action.LIFTED_OFF: _do_lifted_off, Action.TAKEOFF_COMPLETE: _do_takeoff_complete,
+        Action.TOUCHDOWN: _do_touchdown,
+    }
+    assert set(_CONDITIONS) == set(When) and set(_GUARDS) == set(Guard) and set(_ACTIONS) == set(Action)
 
     # ================================================================== the step
     def step(self, now_us: int, estimate: Estimate) -> Reference:
@@ -498,139 +611,71 @@ class Commander:
             y._state, y._corr._axes, y._gains, y._work, y._clock, self._ref_yaw_rows)
 
     def _is_steady(self) -> bool:
-        """The state `_steady_step` continues: armed, airborne, in Offboard, both followers
-        running (full-state setpoints with heading and rate), no land detection under way."""
+        """The state `_steady_step` continues: FLYING in Offboard, both followers running
+        (full-state setpoints with heading and rate), no land detection under way."""
         hover = self._cfg.hover_rotor_speed_rad_s
-        return (self._armed and self._mode is FlightMode.OFFBOARD and not self._on_ground and self._control_active
-                and self._trans_gen == _FOLLOW and self._yaw_gen == _FOLLOW and not self._offboard_entry
-                and self._land_candidate_since_us is None and math.isfinite(hover) and hover > 0.0
+        return (self._state is _FLYING and self._mode is _OFFBOARD
+                and self._trans_gen is _FOLLOW and self._yaw_gen is _FOLLOW and not self._offboard_entry
+                and self._land.candidate_since_us is None and math.isfinite(hover) and hover > 0.0
                 and self._follow.has_setpoint and self._yaw_follow.has_setpoint
                 and not self._follow.pending and not self._yaw_follow.pending)
 
     def _general_step(self, now_us: int, estimate: Estimate) -> None:
-        if not self._initialised:
-            self.initialise(now_us, estimate)
-        self._remember(estimate)
-        cfg = self._cfg
-
-        if self._armed and self._mode is FlightMode.OFFBOARD and not self._offboard_fresh(now_us):
-            self._emit(now_us, EventKind.OFFBOARD_LOST,
-                       f"Offboard lost: switching to {cfg.offboard_loss_mode.display_name}", Severity.WARNING)
-            self._failsafe = True
-            self._enter_mode(cfg.offboard_loss_mode, now_us)
-
-        if not self._armed:
-            if not self._on_ground:
-                self._detect_landing(now_us, estimate)
+        """What each state does at a step, and the detections it looks for (each one fires only
+        in the states where the table has a row for it: `DETECTIONS`)."""
+        if self._state is _INIT:
+            self._fire(Trigger.INITIALISED, Request(now_us, estimate))
+        self._last_position[:] = estimate.position_ned_m
+        detections = self._detections
+        for check in self._watching:
+            if check.trigger in detections and check.tripped(now_us):
+                self._fire(check.trigger, Request(now_us, estimate, failsafe=check))
+                break  # (the mode changed: the next step asks the new mode's checks)
+        state = self._state
+        if state is _FLYING:
+            self._fly(now_us, estimate)
+        elif state.armed:  # IDLE, LIFTOFF
+            self._on_ground_armed(now_us, estimate)
+        else:
+            if state is _DISARMED_IN_AIR and self._land.landed(now_us, estimate, False, self._ref):
+                self._fire(Trigger.LANDING_DETECTED, Request(now_us, estimate))
             self._reset_reference(now_us, estimate, keep_velocity=False)
-            return
 
-        if self._on_ground:
-            if self._mode is FlightMode.TAKEOFF:
-                self._start_takeoff(now_us, estimate)
-            elif self._mode is FlightMode.OFFBOARD:
-                if not self._control_active:
-                    self._start_control(now_us, estimate, keep_velocity=False)
-                self._run_generators(now_us)
-                if estimate.position_ned_m[2] < self._ground_z_m - cfg.liftoff_height_m:
-                    self._on_ground = False
-                    self._took_off = True
-                    self._emit(now_us, EventKind.LIFTOFF, "Takeoff detected", Severity.INFO)
-                else:
-                    self._auto_disarm(now_us)
-                return
-            else:
-                self._control_active = False
-                self._reset_reference(now_us, estimate, keep_velocity=False)
-                self._auto_disarm(now_us)
-                return
-
+    def _fly(self, now_us: int, estimate: Estimate) -> None:
         self._run_generators(now_us)
-        if self._mode is FlightMode.TAKEOFF:
-            if abs(estimate.position_ned_m[2] - self._takeoff_target[2]) <= cfg.takeoff_alt_acceptance_m:
-                self._emit(now_us, EventKind.TAKEOFF_COMPLETE, "Takeoff complete", Severity.INFO)
-                self._enter_mode(FlightMode.HOLD, now_us, hold_target=self._takeoff_target.copy())
-        elif self._detect_landing(now_us, estimate):
-            self._auto_disarm(now_us)
-        return
+        if self._spec.guidance is _G_CLIMB:  # Takeoff: the climb ends at the altitude (no land detection)
+            if abs(estimate.position_ned_m[2] - self._takeoff_target[2]) <= self._cfg.takeoff_alt_acceptance_m:
+                self._fire(Trigger.TAKEOFF_ALT_REACHED, Request(now_us, estimate))
+        elif self._land.landed(now_us, estimate, True, self._ref):
+            self._fire(Trigger.LANDING_DETECTED, Request(now_us, estimate))
+            self._auto_disarm_check(now_us)
+
+    def _on_ground_armed(self, now_us: int, estimate: Estimate) -> None:
+        """IDLE and LIFTOFF: the mode says whether to idle, climb or control from the ground."""
+        wish = self._spec.on_ground
+        if wish in self._detections:
+            self._fire(wish, Request(now_us, estimate))
+        state = self._state
+        if state is _FLYING:  # the climb started: its first step
+            self._fly(now_us, estimate)
+        elif state is _LIFTOFF:
+            self._run_generators(now_us)
+            if self._land.lifted_off(estimate):
+                self._fire(Trigger.LIFTOFF_DETECTED, Request(now_us, estimate))
+            else:
+                self._auto_disarm_check(now_us)
+        else:
+            self._reset_reference(now_us, estimate, keep_velocity=False)
+            self._auto_disarm_check(now_us)
+
+    def _auto_disarm_check(self, now_us: int) -> None:
+        reason = self._auto_disarm.due(now_us, self._cfg)
+        if reason is not None:
+            self._fire(Trigger.AUTO_DISARM, Request(now_us, reason=reason))
 
     # ================================================================== internals
-    @property
-    def _max_age_us(self) -> int:
-        return self._estimate_max_age_us
-
     def _emit(self, now_us: int, kind: EventKind, text: str, severity: Severity) -> None:
         self._events.append(CommanderEvent(now_us, kind, text[:50], severity))
-
-    def _remember(self, estimate: Estimate) -> None:
-        self._last_position[:] = estimate.position_ned_m
-
-    def _starts_airborne(self, estimate: Estimate) -> bool:
-        ratio = self._thrust_ratio(estimate)
-        return self._cfg.airborne_start or (
-            ratio is not None and estimate.last_rpm_us >= 0 and ratio > self._cfg.land_detect_thrust_ratio
-        )
-
-    def _thrust_ratio(self, estimate: Estimate) -> float | None:
-        wh = self._cfg.hover_rotor_speed_rad_s
-        if not (math.isfinite(wh) and wh > 0.0):
-            return None
-        w0, w1, w2, w3 = estimate.rotor_speed_rad_s.tolist()
-        # np.mean(w * w), summed in the same order, without the numpy calls
-        mean_sq = 0.0 + w0 * w0
-        mean_sq += w1 * w1
-        mean_sq += w2 * w2
-        mean_sq += w3 * w3
-        return mean_sq / 4 / (wh * wh)
-
-    def _offboard_fresh(self, now_us: int) -> bool:
-        return self._timeline.fresh(now_us, self._loss_timeout_us)
-
-    def _disarm(self, now_us: int, kind: EventKind, text: str, severity: Severity) -> None:
-        self._steady = False
-        self._armed = False
-        self._failsafe = False
-        self._control_active = False
-        self._land_candidate_since_us = None
-        self._emit(now_us, kind, text, severity)
-
-    def _auto_disarm(self, now_us: int) -> None:
-        cfg = self._cfg
-        if self._took_off:
-            if cfg.disarm_after_land_s > 0.0 and now_us - self._landed_time_us >= cfg.disarm_after_land_s * 1e6:
-                self._disarm(now_us, EventKind.AUTO_DISARMED, "Disarmed by landing", Severity.INFO)
-        elif cfg.disarm_preflight_s > 0.0 and now_us - self._armed_time_us >= cfg.disarm_preflight_s * 1e6:
-            self._disarm(now_us, EventKind.AUTO_DISARMED, "Disarmed: no takeoff", Severity.INFO)
-
-    def _detect_landing(self, now_us: int, estimate: Estimate) -> bool:
-        """Land detector (see module docstring). True when landing was detected this step."""
-        cfg = self._cfg
-        vx, vy, vz = estimate.velocity_ned_m_s.tolist()
-        ratio = self._thrust_ratio(estimate)
-        if ratio is not None:
-            low_thrust = ratio < cfg.land_detect_thrust_ratio
-        else:
-            low_thrust = self._armed and self._ref.position_ned_m[2] > estimate.position_ned_m[2] + cfg.land_detect_ref_gap_m
-        candidate = (
-            abs(vz) < cfg.land_detect_vz_max_m_s
-            and math.hypot(vx, vy) < cfg.land_detect_vxy_max_m_s
-            and low_thrust
-        )
-        if not candidate:
-            self._land_candidate_since_us = None
-            return False
-        if self._land_candidate_since_us is None:
-            self._land_candidate_since_us = now_us
-        if now_us - self._land_candidate_since_us < cfg.land_detect_time_s * 1e6:
-            return False
-        self._on_ground = True
-        self._control_active = False
-        self._ground_z_m = float(estimate.position_ned_m[2])
-        self._landed_time_us = now_us
-        self._land_candidate_since_us = None
-        self._emit(now_us, EventKind.LANDED, "Landing detected", Severity.INFO)
-        self._reset_reference(now_us, estimate, keep_velocity=False)
-        return True
 
     def _reset_reference(self, now_us: int, estimate: Estimate, keep_velocity: bool) -> None:
         """Reference = the vehicle's state (control not running, or starting from scratch)."""
@@ -645,18 +690,8 @@ class Commander:
 
     def _start_control(self, now_us: int, estimate: Estimate, keep_velocity: bool) -> None:
         self._reset_reference(now_us, estimate, keep_velocity)
-        self._control_active = True
-        self._land_candidate_since_us = None
+        self._land.restart()
         self._configure_mode()
-
-    def _start_takeoff(self, now_us: int, estimate: Estimate) -> None:
-        home = self._home_ned if self._home_ned is not None else np.array(estimate.position_ned_m, dtype=float)
-        p = estimate.position_ned_m
-        self._takeoff_target = np.array([p[0], p[1], home[2] - self._takeoff_rel_alt_m])
-        self._on_ground = False
-        self._took_off = True
-        self._start_control(now_us, estimate, keep_velocity=False)
-        self._emit(now_us, EventKind.TAKEOFF_STARTED, f"Takeoff to {self._takeoff_rel_alt_m:.1f} m", Severity.INFO)
 
     def _enter_mode(
         self, mode: FlightMode, now_us: int, hold_target: np.ndarray | None = None, hold_yaw: float = math.nan
@@ -664,27 +699,29 @@ class Commander:
         self._steady = False
         changed = mode is not self._mode
         self._mode = mode
+        self._spec = MODES[mode]
+        self._watching = self._watch[mode]
         self._hold_target = hold_target
         self._hold_yaw = hold_yaw
-        if mode is FlightMode.OFFBOARD:
+        if self._spec.guidance is _G_OFFBOARD:
             self._offboard_seq = None
             self._offboard_entry = True
         if changed:
             self._emit(now_us, EventKind.MODE_CHANGED, f"Mode: {mode.display_name}", Severity.INFO)
-        if self._control_active:
+        if self._state.controlled:
             self._configure_mode()
 
     # ---------------------------------------------------------------- generators
     def _use_smooth(self) -> SmoothTarget:
         """Make the smoother the translational generator, starting from the last reference."""
-        if self._trans_gen != _SMOOTH:
+        if self._trans_gen is not _SMOOTH:
             r = self._ref
             self._smooth.reset(r.position_ned_m, r.velocity_ned_m_s, r.accel_ned_m_s2)
             self._trans_gen = _SMOOTH
         return self._smooth
 
     def _use_yaw_smooth(self) -> SmoothTarget:
-        if self._yaw_gen != _SMOOTH:
+        if self._yaw_gen is not _SMOOTH:
             r = self._ref
             self._yaw_smooth.reset([r.yaw_rad], [r.yaw_rate_rad_s], [r.yaw_accel_rad_s2])
             self._yaw_gen = _SMOOTH
@@ -702,24 +739,24 @@ class Commander:
 
     def _configure_mode(self) -> None:
         """Targets and limits of the active mode's generators (state carried over)."""
-        cfg, mode = self._cfg, self._mode
-        if mode is FlightMode.OFFBOARD:
+        cfg, guidance = self._cfg, self._spec.guidance
+        if guidance is _G_OFFBOARD:
             self._offboard_seq = None  # (re)configured from the next applied setpoint
             return
         smooth, yaw = self._use_smooth(), self._use_yaw_smooth()
-        if mode is FlightMode.TAKEOFF:
+        if guidance is _G_CLIMB:
             self._set_limits(cfg.cruise_speed_m_s, cfg.takeoff_speed_m_s, cfg.max_speed_down_m_s)
             smooth.set_position_target(self._takeoff_target)
-        elif mode is FlightMode.LAND:
+        elif guidance is _G_DESCEND:
             self._set_limits(cfg.cruise_speed_m_s, cfg.max_speed_up_m_s, cfg.land_speed_m_s)
             smooth.set_velocity_target([0.0, 0.0, cfg.land_speed_m_s])
-        else:  # HOLD, POSCTL: brake and hold, or fly to a hold target
+        else:  # HOLD: brake and hold, or fly to a hold target
             self._set_limits(cfg.cruise_speed_m_s, cfg.max_speed_up_m_s, cfg.max_speed_down_m_s)
             if self._hold_target is not None:
                 smooth.set_position_target(self._hold_target)
             else:
                 smooth.set_velocity_target([0.0, 0.0, 0.0])
-        if math.isfinite(self._hold_yaw) and mode is FlightMode.HOLD:
+        if math.isfinite(self._hold_yaw):  # (set only by a reposition, which enters Hold)
             yaw.set_position_target([self._hold_yaw])
         else:
             yaw.set_velocity_target([0.0])
@@ -733,20 +770,20 @@ class Commander:
         blend = cfg.offboard_entry_blend or not self._offboard_entry
         self._offboard_entry = False
         r = self._ref
-        if sp.kind is SetpointKind.FULL_STATE:
-            if self._trans_gen != _FOLLOW:
+        if sp.kind is _FULL_STATE:
+            if self._trans_gen is not _FOLLOW:
                 self._follow.reset(r.position_ned_m, r.velocity_ned_m_s, r.accel_ned_m_s2, self._ref_time_us)
                 self._trans_gen = _FOLLOW
             self._follow.set_setpoint_block(sp.block, timed.apply_time_us, now_us, blend)
         else:
             smooth = self._use_smooth()
             self._set_limits(cfg.max_speed_xy_m_s, cfg.max_speed_up_m_s, cfg.max_speed_down_m_s)
-            if sp.kind is SetpointKind.POSITION:
+            if sp.kind is _POSITION:
                 smooth.set_position_target(sp.position_ned_m)
             else:
                 smooth.set_velocity_target(sp.velocity_ned_m_s)
         if sp.uses_yaw and sp.uses_yaw_rate:
-            if self._yaw_gen != _FOLLOW:
+            if self._yaw_gen is not _FOLLOW:
                 self._yaw_follow.reset([r.yaw_rad], [r.yaw_rate_rad_s], [r.yaw_accel_rad_s2], self._ref_time_us)
                 self._yaw_gen = _FOLLOW
             # SET_POSITION_TARGET_LOCAL_NED has no yaw acceleration: differentiate the streamed
@@ -766,7 +803,7 @@ class Commander:
                 yaw.set_velocity_target([sp.yaw_rate_rad_s if sp.uses_yaw_rate else 0.0])
 
     def _run_generators(self, now_us: int) -> None:
-        if self._mode is FlightMode.OFFBOARD:
+        if self._spec.guidance is _G_OFFBOARD:
             self._apply_offboard(now_us)
         if self._trans_gen is None or self._yaw_gen is None:
             self._configure_mode()
@@ -775,14 +812,14 @@ class Commander:
                 self._use_yaw_smooth().set_velocity_target([0.0])
         dt_s = (now_us - self._ref_time_us) * 1e-6
         ref = self._ref
-        if self._trans_gen == _FOLLOW:
+        if self._trans_gen is _FOLLOW:
             self._follow.step(now_us, out=self._ref_rows)
         else:
             self._smooth.step(dt_s)
             ref.position_ned_m[:] = self._smooth.position
             ref.velocity_ned_m_s[:] = self._smooth.velocity
             ref.accel_ned_m_s2[:] = self._smooth.acceleration
-        if self._yaw_gen == _FOLLOW:
+        if self._yaw_gen is _FOLLOW:
             self._yaw_follow.step(now_us, out=self._ref_yaw_rows)
         else:
             self._yaw_smooth.step(dt_s)

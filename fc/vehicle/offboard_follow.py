@@ -8,7 +8,7 @@ and compares every reference bit for bit):
 
 1. remember the position (for commands between steps);
 2. offboard freshness (`SetpointTimeline.fresh`): a stale stream is a mode change → Python;
-3. the land detector's candidate test (Python's `_detect_landing` runs it after the generators,
+3. the land detector's candidate test (Python's `LandDetector.landed` runs it after the generators,
    but with a configured hover speed it reads only the estimate, so it can be decided first):
    a candidate starts the detector's timer → Python;
 4. the setpoint due now (`timeline_advance`): a full-state one with heading and rate feeds both
@@ -97,7 +97,7 @@ def offboard_follow_step(now_us, est, est_slots, last_position, ints, floats,
     last = tl_state[TL_LAST_RECEIVE]
     if not (now_us - applied_time <= timeout and last >= 0 and now_us - last <= timeout):
         return STALE_STREAM
-    # 3. land detector candidate (Commander._detect_landing with the thrust criterion)
+    # 3. land detector candidate (LandDetector.landed with the thrust criterion)
     w0, w1, w2, w3 = est[rotor], est[rotor + 1], est[rotor + 2], est[rotor + 3]
     mean_sq = 0.0 + w0 * w0
     mean_sq += w1 * w1
