@@ -114,8 +114,20 @@ class CliError(Exception):
     pass
 
 
+def _interrupt_on_sigterm() -> None:
+    """SIGTERM (a job scheduler, `kill`) stops the ground like Ctrl-C: the flights in the air are
+    cancelled and their plant and FC processes stopped, so none is left running."""
+    import signal
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, interrupt)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    _interrupt_on_sigterm()
     try:
         return {"fly": _fly, "fault": _fault, "scenario": _scenario, "report": _report, "compare": _compare, "sweep": _sweep,
                 "demo": _demo}[args.command](args)

@@ -31,28 +31,37 @@ class StackOptions:
     fast_steps: bool = True
 
 
-def _wait_for_file(path: Path, proc: subprocess.Popen, timeout_s: float) -> str:
+def wait_for_file(path: Path, proc: subprocess.Popen, timeout_s: float) -> str:
+    """The text a starting process writes to `path` (its port, its ports), once it is there;
+    RuntimeError if the process exits first, TimeoutError after timeout_s. (A process binds
+    port 0 and reports the port it got: no port is ever probed for another process to bind.)"""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if path.exists() and (text := path.read_text().strip()):
             return text
         if proc.poll() is not None:
-            raise RuntimeError(f"{proc.args[2]} exited with {proc.returncode} before it was ready; see {path.parent}/*.stderr")
+            raise RuntimeError(f"{' '.join(map(str, proc.args[1:3]))} exited with {proc.returncode} before it was "
+                               f"ready; see {path.parent}/*.stderr")
         time.sleep(0.02)
     raise TimeoutError(f"{path.name} not written within {timeout_s:g} s")
 
 
+def child_env() -> dict[str, str]:
+    """The environment of a child process: this checkout first on the import path."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
 class Managed:
-    """A child process whose stderr goes to a file in the run directory."""
+    """A child process (`python -m <args>`) whose stderr goes to `<dir>/<name>.stderr`."""
 
     def __init__(self, name: str, args: list[str], run_dir: Path) -> None:
         self.name = name
         self.stderr_path = run_dir / f"{name}.stderr"
-        self._stderr = open(self.stderr_path, "wb")
-        env = dict(os.environ)
-        env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+        self._stderr = open(self.stderr_path, "wb")  # noqa: SIM115 - closed in terminate()
         self.proc = subprocess.Popen([sys.executable, "-m", *args], cwd=REPO, stdout=subprocess.DEVNULL,
-                                     stderr=self._stderr, env=env)
+                                     stderr=self._stderr, env=child_env())
 
     def wait(self, timeout_s: float) -> int | None:
         """The exit code once the process has ended by itself, or None after timeout_s."""
@@ -61,9 +70,11 @@ class Managed:
         except subprocess.TimeoutExpired:
             return None
 
-    def stop(self, timeout_s: float = 15.0) -> int:
+    def terminate(self, sig: int = signal.SIGTERM, timeout_s: float = 15.0) -> int:
+        """Send `sig` (SIGTERM: the process closes its log and exits), SIGKILL after timeout_s;
+        the exit code."""
         if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
+            self.proc.send_signal(sig)
             try:
                 self.proc.wait(timeout=timeout_s)
             except subprocess.TimeoutExpired:
@@ -71,6 +82,14 @@ class Managed:
                 self.proc.wait(timeout=timeout_s)
         self._stderr.close()
         return self.proc.returncode
+
+    def stop(self, timeout_s: float = 15.0) -> int:
+        return self.terminate(signal.SIGTERM, timeout_s)
+
+    def stderr(self) -> str:
+        if not self._stderr.closed:
+            self._stderr.flush()
+        return self.stderr_path.read_text(errors="replace")
 
 
 def start_plant(run_dir: Path, config_path: Path, wait: bool = True, timeout_s: float = 120.0,
@@ -87,7 +106,7 @@ def start_plant(run_dir: Path, config_path: Path, wait: bool = True, timeout_s: 
                               *(["--duration", repr(duration_s)] if duration_s is not None else [])], run_dir)
     if not wait:
         return plant, None
-    return plant, int(_wait_for_file(port_file, plant.proc, timeout_s))
+    return plant, int(wait_for_file(port_file, plant.proc, timeout_s))
 
 
 def start_fc(run_dir: Path, plant_port: int | None, gcs_port: int, controller: str, params: dict[str, float],
@@ -111,7 +130,7 @@ def start_fc(run_dir: Path, plant_port: int | None, gcs_port: int, controller: s
     fc = Managed("fc", args, run_dir)
     if not wait:
         return fc, None
-    return fc, json.loads(_wait_for_file(ports_file, fc.proc, timeout_s))
+    return fc, json.loads(wait_for_file(ports_file, fc.proc, timeout_s))
 
 
 @dataclass
@@ -125,8 +144,8 @@ class Stack:
     def wait_ready(self, timeout_s: float = 120.0) -> None:
         """Returns once both listen (their port files are written); stops both if either fails."""
         try:
-            _wait_for_file(self.run_dir / "fc.ports", self.fc.proc, timeout_s)
-            _wait_for_file(self.run_dir / "plant.port", self.plant.proc, timeout_s)
+            wait_for_file(self.run_dir / "fc.ports", self.fc.proc, timeout_s)
+            wait_for_file(self.run_dir / "plant.port", self.plant.proc, timeout_s)
         except BaseException:
             self.stop()
             raise

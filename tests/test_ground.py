@@ -181,3 +181,38 @@ def test_unreachable_fc_is_a_clear_error():
     result = ground("fault", "--rotor", "1", "--listen-port", "0", "--timeout", "1", timeout=60)
     assert result.returncode == 1
     assert "no flight controller heard" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_a_terminated_ground_leaves_no_process_behind(tmp_path):
+    # SIGTERM (a scheduler, `kill`) mid-flight: the ground stops its plant and FC like Ctrl-C
+    # does, and no process of the run is left.
+    import os
+    import signal
+    import time
+
+    run = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "ground", "scenario", SHORT_S3, "--log-dir", str(tmp_path),
+                             "--run-name", "killed", "--quiet", "--no-figures", "--spin", "0"], cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120.0
+    while not (run / "intsmc" / "fc.ports").exists() and time.monotonic() < deadline:
+        assert proc.poll() is None, proc.stderr.read().decode()
+        time.sleep(0.05)
+    assert (run / "intsmc" / "fc.ports").exists(), "the stack never came up"
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60.0) == 130
+
+    def run_processes() -> list[int]:
+        found = []
+        for pid in (int(p) for p in os.listdir("/proc") if p.isdigit()):
+            try:
+                with open(f"/proc/{pid}/cmdline", "rb") as f:
+                    if str(run).encode() in f.read():
+                        found.append(pid)
+            except OSError:
+                pass
+        return found
+
+    while run_processes() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert run_processes() == []

@@ -8,43 +8,30 @@ closing it before someone else binds it is a race with every other test on the m
 from __future__ import annotations
 
 import json
-import os
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
+
+from ground.processes import Managed, wait_for_file
 
 REPO = Path(__file__).resolve().parents[2]
 
 
-def wait_for_file(path: Path, timeout_s: float, proc: subprocess.Popen | None = None) -> str:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if path.exists():
-            text = path.read_text().strip()
-            if text:
-                return text
-        if proc is not None and proc.poll() is not None:
-            out = proc.stderr.read().decode() if proc.stderr else ""
-            raise RuntimeError(f"process exited with {proc.returncode} before writing {path}: {out}")
-        time.sleep(0.02)
-    raise TimeoutError(f"{path} not written within {timeout_s} s")
-
-
 class PlantProcess:
-    """`python -m plant_sitl run` on a free loopback port."""
+    """`python -m plant_sitl run` on a free loopback port (ground.processes.Managed: stderr to a
+    file, SIGTERM then SIGKILL)."""
 
     def __init__(self, tmp: Path, *args: str, log: bool = True) -> None:
         self.tmp = tmp
         self.port_file = tmp / f"plant-port-{time.monotonic_ns()}"
         self.log_dir = tmp / "run"
-        cmd = [sys.executable, "-m", "plant_sitl", "run", "--port", "0", "--port-file", str(self.port_file), "--quiet"]
+        cmd = ["plant_sitl", "run", "--port", "0", "--port-file", str(self.port_file), "--quiet"]
         cmd += ["--log-dir", str(self.log_dir)] if log else ["--no-log"]
         cmd += list(args)
-        self.proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=_env())
+        self._managed = Managed(f"plant-{time.monotonic_ns()}", cmd, tmp)
+        self.proc = self._managed.proc
         # First start compiles the physics with numba (cached afterwards): allow for it.
-        self.port = int(wait_for_file(self.port_file, 120.0, self.proc))
+        self.port = int(wait_for_file(self.port_file, self.proc, 120.0))
         self.address = ("127.0.0.1", self.port)
 
     @property
@@ -55,16 +42,10 @@ class PlantProcess:
         return self.proc.wait(timeout=timeout_s)
 
     def terminate(self, sig: int = signal.SIGTERM, timeout_s: float = 10.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-        try:
-            return self.proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            return self.proc.wait(timeout=timeout_s)
+        return self._managed.terminate(sig, timeout_s)
 
     def stderr(self) -> str:
-        return self.proc.stderr.read().decode() if self.proc.stderr else ""
+        return self._managed.stderr()
 
     def __enter__(self) -> "PlantProcess":
         return self
@@ -83,18 +64,16 @@ class FcProcess:
         self.tmp = tmp
         self.ports_file = tmp / f"fc-ports-{time.monotonic_ns()}.json"
         self.log_dir = tmp / "run"
-        cmd = [sys.executable, "-m", "fc", "--plant", f"127.0.0.1:{plant_port}",
+        cmd = ["fc", "--plant", f"127.0.0.1:{plant_port}",
                "--gcs-port", str(gcs_port), "--gcs-local-port", "0",
                "--api-port", str(api_port), "--api-local-port", "0",
                "--ports-file", str(self.ports_file)]
         cmd += ["--log-dir", str(self.log_dir)] if log else ["--no-log"]
         cmd += ["--quiet"] if quiet else []
         cmd += list(args)
-        # stderr goes to a file: a pipe nobody reads would block the FC once it fills.
-        self.stderr_path = tmp / f"fc-stderr-{time.monotonic_ns()}.txt"
-        self._stderr = open(self.stderr_path, "wb")  # noqa: SIM115 - closed in terminate()
-        self.proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=self._stderr, env=_env())
-        self.ports = json.loads(wait_for_file(self.ports_file, 30.0, self.proc))
+        self._managed = Managed(f"fc-{time.monotonic_ns()}", cmd, tmp)
+        self.proc = self._managed.proc
+        self.ports = json.loads(wait_for_file(self.ports_file, self.proc, 30.0))
 
     @property
     def log_path(self) -> Path:
@@ -104,19 +83,10 @@ class FcProcess:
         return self.proc.poll() is None
 
     def terminate(self, sig: int = signal.SIGTERM, timeout_s: float = 10.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-        try:
-            code = self.proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            code = self.proc.wait(timeout=timeout_s)
-        self._stderr.close()
-        return code
+        return self._managed.terminate(sig, timeout_s)
 
     def stderr(self) -> str:
-        self._stderr.flush()
-        return self.stderr_path.read_text(errors="replace")
+        return self._managed.stderr()
 
 
 class Stack:
@@ -163,9 +133,3 @@ class Stack:
 
 
 IN_AIR_2M = ("--set", "start.in_air=true", "--set", "start.position_ned_m=[0.0,0.0,-2.0]")
-
-
-def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    return env
