@@ -15,6 +15,9 @@ $(STAMP): pyproject.toml Makefile
 	# "Headless MAVProxy and MAVSDK").
 	$(PY) -m pip install --quiet --no-deps 'mavproxy==1.8.75' pyserial pynmeagps defusedxml
 	rm -f $(VENV)/.installed-*
+	# Compile every kernel once into numba's cache, so the first flights (two side by side in the
+	# demo, two tests at a time) do not all compile at once.
+	$(PY) -m ground warm-up
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -70,6 +70,9 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--no-figures", action="store_true", help="skip the maps (ground.figures.sweep_figures)")
     _stack_args(sw)
 
+    sub.add_parser("warm-up", help="compile every kernel of the plant, the FC and the ground once (numba's cache), "
+                                   "so that the first flights do not (make setup runs it)")
+
     cmp_ = sub.add_parser("compare", help="do two sets of runs give the same results? (crashes, crash times, metrics)")
     cmp_.add_argument("before", type=Path, help="a run directory or a parent of several (a demo, a sweep)")
     cmp_.add_argument("after", type=Path, help="the runs at the same paths to compare with")
@@ -130,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     _interrupt_on_sigterm()
     try:
         return {"fly": _fly, "fault": _fault, "scenario": _scenario, "report": _report, "compare": _compare, "sweep": _sweep,
+                "warm-up": _warm_up,
                 "demo": _demo}[args.command](args)
     except CliError as exc:
         print(f"ground: {exc}", file=sys.stderr)
@@ -395,6 +399,24 @@ def _search_gains(scenario, args, params) -> int:
     (base / "gain_search.json").write_text(json.dumps({"scenario": scenario.name, "paper": {"c1": 12, "c2": 20},
                                                         "results": found}, indent=2))
     print(f"written {base / 'gain_search.json'} (every run: {base / 'results.csv'})")
+    return 0
+
+
+def _warm_up(args) -> int:
+    """One 0.1 s flight of Scenario 1 and its metrics, in a scratch directory: every kernel the
+    processes use is compiled into numba's cache (__pycache__), one process at a time."""
+    import tempfile
+
+    from ground.metrics import write_results
+    from ground.runner import run_scenario
+    from ground.scenario import load_scenario
+
+    wall0 = time.monotonic()
+    with tempfile.TemporaryDirectory(prefix="ground-warm-up-") as tmp:
+        scenario = load_scenario("scenario1")
+        run_scenario(scenario, "intsmc", Path(tmp) / "run", duration_s=0.1)
+        write_results(Path(tmp) / "run", scenario.paper)
+    print(f"kernels compiled and cached in {time.monotonic() - wall0:.1f} s")
     return 0
 
 

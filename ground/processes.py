@@ -141,8 +141,11 @@ class Stack:
     plant: Managed
     fc: Managed
 
-    def wait_ready(self, timeout_s: float = 120.0) -> None:
-        """Returns once both listen (their port files are written); stops both if either fails."""
+    def wait_ready(self, timeout_s: float = 300.0) -> None:
+        """Returns once both listen (their port files are written); stops both if either fails.
+        A child that exits is reported at once; the timeout only catches a hang, and is long
+        because the first start after a source change compiles every kernel (minutes on a busy
+        2-core machine, two stacks compiling at once: `ground warm-up` does it beforehand)."""
         try:
             wait_for_file(self.run_dir / "fc.ports", self.fc.proc, timeout_s)
             wait_for_file(self.run_dir / "plant.port", self.plant.proc, timeout_s)
