@@ -51,3 +51,20 @@ def test_fma_rounds_once():
     # a case where rounding twice differs: (1 + 2^-30)^2 - (1 + 2^-29)
     a = 1.0 + 2.0**-30
     assert fma(a, a, -(1.0 + 2.0**-29)) == 2.0**-60 and a * a - (1.0 + 2.0**-29) == 0.0
+
+
+def test_the_kernel_cache_follows_every_source_file(tmp_path, monkeypatch):
+    # numba's own cache checks only the cached function's file; ours is named after all of them,
+    # so editing a callee in another file (Eq. (3) under the compiled step) compiles afresh.
+    from sitl_common import numba_cache
+
+    for package in numba_cache.PACKAGES:
+        (tmp_path / package / "sub").mkdir(parents=True)
+        (tmp_path / package / "sub" / "k.py").write_text("x = 1\n")
+    monkeypatch.setattr(numba_cache, "REPO", tmp_path)
+    numba_cache.source_hash.cache_clear()
+    before = numba_cache.source_hash()
+    (tmp_path / "fc" / "sub" / "k.py").write_text("x = 2\n")
+    numba_cache.source_hash.cache_clear()
+    assert numba_cache.source_hash() != before
+    numba_cache.source_hash.cache_clear()
