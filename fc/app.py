@@ -6,6 +6,14 @@ traffic is handled whenever it arrives, so commands get their COMMAND_ACK within
 of wall time even while a scripted session holds the clock. The FC's clock is the plant's
 `time_usec`; every timed behaviour (telemetry rates, failsafes, auto-disarm) uses it, so a
 lockstep run is deterministic.
+
+The control loop comes first (docs/security.md): in each iteration the plant's socket is
+served before the GCS and API links and again after each of them; each of those reads within
+its budget (fc/links/udp_link.py: datagrams and time per iteration, datagrams per second),
+and what exceeds the rate is dropped unread and counted. Datagrams on the plant socket from
+anyone but the plant are dropped unread and counted; a realtime FC that fell behind answers the
+newest sensors (`_drain_plant`). STATUSTEXTs of refusals and warnings are rate-limited
+per reason (sitl_common/rate_limit.py); COMMAND_ACKs never are.
 """
 
 from __future__ import annotations
@@ -33,13 +41,31 @@ from fc.state import Estimate, Reference
 from fc.vehicle.vehicle import Vehicle, commander_config
 from sitl_common.airframe import BEBOP2, Airframe
 from sitl_common.config_io import to_dict
-from sitl_common.mavlink_io import LOOPBACK, mavlink, parse_datagram
+from sitl_common.mavlink_io import LOOPBACK, mavlink, parse_datagram, statustext_messages
+from sitl_common.rate_limit import LeadingClock, NoticeLimiter
 from sitl_common.sim_protocol import FC_CMD_SCRIPT_HOLD, FC_COMPONENT_ID, PLANT_COMMANDS, PLANT_COMPONENT_ID, SYSTEM_ID
 
 WALL_HEARTBEAT_S = 1.0  # heartbeats keep flowing in wall time while the clock is held
 # Busy-polling: at most this many steps run back to back before the GCS sockets are served
 # (about a millisecond of wall time at full speed).
 SPIN_STEPS = 16
+# At most this many datagrams read from the plant socket per loop iteration (the plant sends
+# one per step; more means someone else floods the socket, and the GCS links get their turn).
+PLANT_READS = 256
+# Requesters kept per plant command while its ACK is awaited (a flood of them must not grow
+# the FC without bound; the plant answers each in microseconds).
+PENDING_ACKS = 64
+# Notices of these levels are rate-limited (refusals and warnings are what traffic can trigger
+# at will); info (state changes) and critical (failsafes) always go out.
+LIMITED_LEVELS = frozenset(("notice", "warning", "error"))
+_HIL_SENSOR_ID = mavlink.MAVLINK_MSG_ID_HIL_SENSOR
+_SEVERITY = {"debug": 7, "info": 6, "notice": 5, "warning": 4, "error": 3, "critical": 2}
+
+
+def _sensors(data: bytes) -> bool:
+    """Whether a plant datagram starts with a HIL_SENSOR (a step's sensors; MAVLink 2: magic
+    0xFD, message id in bytes 7-9)."""
+    return len(data) > 10 and data[0] == 0xFD and data[7] | data[8] << 8 | data[9] << 16 == _HIL_SENSOR_ID
 
 
 def warm_up(config: FcConfig) -> None:
@@ -131,6 +157,10 @@ class FlightController:
         # The compiled control step (fc/fast_step.py); None: every step through Python.
         self._fast: fc_fast.FastStep | None = fc_fast.FastStep(self) if config.fast_step else None
         self._statustext_id = 0
+        # Rate limit of notices (one per reason per second, ten per second in all), on FC time
+        # or wall time, whichever has run further (sitl_common/rate_limit.py).
+        self._notices = NoticeLimiter()
+        self._notice_clock = LeadingClock()
         self.steps = 0
         if self._fast is not None:
             fc_fast.warm_up(self)
@@ -150,13 +180,50 @@ class FlightController:
         self._cascade_dirty = True
 
     # ------------------------------------------------------------------ reporting
-    def notify(self, level: str, text: str) -> None:
-        """STATUSTEXT on every GCS link, the FC log, and stderr for warnings."""
-        severity = {"debug": 7, "info": 6, "notice": 5, "warning": 4, "error": 3, "critical": 2}.get(level, 6)
+    def notify(self, level: str, text: str, reason: str | None = None) -> None:
+        """STATUSTEXT on every GCS link, the FC log, and stderr for warnings. Notices, warnings
+        and errors are rate-limited by `reason` (default: the text with its numbers masked):
+        one per second, the rest counted and summarised (`_flush_notices`)."""
+        if level in LIMITED_LEVELS:
+            admitted = self._notices.admit(text, level, self._notice_time(), reason)
+            if admitted is None:
+                return
+            text = admitted
+        self._say(level, text)
+
+    def _notice_time(self) -> float:
+        """The rate limit's clock [s] (sitl_common.rate_limit.LeadingClock)."""
+        return self._notice_clock.now(self.time_us * 1e-6, time.monotonic())
+
+    def _flush_notices(self, everything: bool = False) -> None:
+        """The summaries of rate-limited notices that are due ("N similar messages suppressed");
+        `everything`: all that are pending (at the end of the run)."""
+        for level, text in self._notices.summaries(self._notice_time(), everything):
+            self._say(level, text)
+
+    def _limit_texts(self, replies: list) -> list:
+        """`replies` without the STATUSTEXTs the rate limit holds back (the parameter protocol's
+        refusals: one per reason per second, like `notify`); every other reply is kept."""
+        if not any(m.get_type() == "STATUSTEXT" for m in replies):
+            return replies
+        now = self._notice_time()
+        decided: dict[int, bool] = {}  # STATUSTEXT id (chunks of one text share it) → send
+        out = []
+        for m in replies:
+            if m.get_type() != "STATUSTEXT":
+                out.append(m)
+                continue
+            if m.id == 0 or m.id not in decided:
+                text = m.text.decode("utf-8", "replace") if isinstance(m.text, bytes) else m.text
+                decided[m.id] = self._notices.admit(text, "warning", now) is not None
+            if decided[m.id]:
+                out.append(m)
+        return out
+
+    def _say(self, level: str, text: str) -> None:
+        severity = _SEVERITY.get(level, 6)
         if level != "debug":
             self._statustext_id += 1
-            from sitl_common.mavlink_io import statustext_messages
-
             for port in self.ports.values():
                 port.send(statustext_messages(severity, text, self._statustext_id))
         if self.log is not None:
@@ -184,11 +251,17 @@ class FlightController:
                 # Lockstep: the next plant datagram is due right after our answer.
                 stepped = self._spin_for_plant(spin_s)
             ready = select(timeout=0.0 if stepped else 0.02)
+            # The plant first, whatever order the selector reports; then each ground link within
+            # its budget, the pending step taken before it and the plant served again after it.
             for key, _ in ready:
                 if key.data == "plant":
                     self._drain_plant()
-                else:
+                    break
+            for key, _ in ready:
+                if key.data != "plant":
+                    self._try_step()
                     self._drain_gcs(key.data)
+                    self._drain_plant()
             now = time.monotonic()
             if self.plant.answered_us < 0 and now - last_hello > 0.5:
                 self.plant.hello()  # the plant may have started after us
@@ -198,6 +271,31 @@ class FlightController:
             if now - self._last_wall_heartbeat >= WALL_HEARTBEAT_S:
                 self._send_all(self.vehicle.heartbeat_messages())
                 self._last_wall_heartbeat = now
+                self._report_traffic()
+                if self._notices.pending:
+                    self._flush_notices()
+
+    def _report_traffic(self) -> None:
+        """Once per wall second: what the links dropped and what came from strangers on the
+        plant socket since the last report (a notice, rate-limited like every other; the drops
+        also in /fc/mavlink/in, whose records are then missing those frames)."""
+        for name, port in self.ports.items():
+            c = port.link.counters
+            new = c.dropped - c.dropped_reported
+            if new:
+                c.dropped_reported = c.dropped
+                self.notify("warning", f"{name} link saturated: {new} datagrams dropped unread (total {c.dropped})",
+                            reason=f"{name} link saturated")
+                if self.log is not None:
+                    self.log.write(self.log.mavlink_in, self.time_us,
+                                   {"link": name, "type": "DROPPED", "count": new, "total": c.dropped})
+        plant = self.plant
+        new = plant.strangers - plant.strangers_reported
+        if new:
+            plant.strangers_reported = plant.strangers
+            self.notify("warning", f"plant link: {new} datagrams from {plant.last_stranger[0]}:{plant.last_stranger[1]} "
+                                   f"and others ignored (only the plant at {plant.address[0]}:{plant.address[1]} is heard)",
+                        reason="plant link stranger")
 
     def _waiting_for_port_file(self) -> bool:
         """True while the plant's port file (FcConfig.plant_port_file) has not appeared."""
@@ -220,7 +318,9 @@ class FlightController:
         and its step run at once, until none came for spin_s, the clock stops at the session
         horizon, or SPIN_STEPS steps ran (then the caller serves the other sockets). True if a
         plant datagram came."""
-        receive = self.plant.endpoint.receive_raw
+        plant = self.plant
+        receive = plant.endpoint.receive_raw
+        address = plant.address
         clock = time.perf_counter
         deadline = clock() + spin_s
         got = False
@@ -228,6 +328,9 @@ class FlightController:
             while (received := receive()) is None:
                 if clock() >= deadline:
                     return got
+            if received[1] != address:
+                plant.note_stranger(received[1])
+                continue
             got = True
             self.handle_plant_datagram(received[0])
             if self.pending_step_us is not None:  # held (session horizon): wait in select
@@ -243,9 +346,35 @@ class FlightController:
         self._try_step()
 
     def _drain_plant(self) -> None:
-        receive = self.plant.endpoint.receive
-        while (datagram := receive()) is not None:
-            self._plant_datagram(datagram.data)
+        """The plant's pending datagrams (at most PLANT_READS), anyone else's dropped unread and
+        counted. A sensor datagram with a newer one queued behind it is skipped: a realtime FC
+        that fell behind (the machine was busy) answers the newest sensors at once instead of
+        working through stale steps, whose answers would only reach the plant late (lockstep
+        never queues two steps: the plant waits for each answer)."""
+        plant = self.plant
+        receive = plant.endpoint.receive_raw
+        address = plant.address
+        received = receive()
+        for _ in range(PLANT_READS):
+            if received is None:
+                return
+            following = receive()  # (the read that ends the loop in the usual case)
+            data, sender = received
+            if sender != address:
+                plant.note_stranger(sender)
+            elif (following is not None and following[1] == address and _sensors(data) and _sensors(following[0])
+                  and plant.answered_us >= 0):  # (from the first step answered on: the count is exact)
+                plant.stale_skipped += 1
+            else:
+                self._plant_datagram(data)
+                if self.pending_step_us is not None:
+                    self._try_step()  # (the library path's step, before the next datagram can replace it)
+            received = following
+        if received is not None:
+            if received[1] == address:
+                self._plant_datagram(received[0])
+            else:
+                plant.note_stranger(received[1])
 
     def _plant_datagram(self, data: bytes) -> None:
         fast = self._fast
@@ -364,6 +493,8 @@ class FlightController:
         if vehicle.has_events():
             for event in vehicle.drain_events():
                 self.notify(event.level, event.text)
+        if self._notices.pending:
+            self._flush_notices()
 
     def _send_all(self, messages) -> None:
         for port in self.ports.values():
@@ -376,17 +507,35 @@ class FlightController:
 
     # ------------------------------------------------------------------ GCS / API traffic
     def _drain_gcs(self, link_name: str) -> None:
-        port = self.ports[link_name]
-        self._telemetry_due_us = 0  # a new destination, or a command that changes the streams
-        while (datagram := port.link.endpoint.receive()) is not None:
-            self.handle_gcs_datagram(link_name, datagram.data, datagram.sender)
+        """The datagrams of a ground link within its budget (fc/links/udp_link.py): up to
+        max_datagrams or max_seconds this iteration, as far as its rate allows; with the rate
+        used up, up to max_discards are dropped unread (counted; `_report_traffic`)."""
+        link = self.ports[link_name].link
+        config = link.config
+        bucket = link.bucket
+        allowed = min(config.max_datagrams, int(bucket.refill(time.monotonic())))
+        receive = link.endpoint.receive_raw
+        clock = time.perf_counter
+        stop = clock() + config.max_seconds
+        handled = 0
+        while handled < allowed and (received := receive()) is not None:
+            handled += 1
+            self.handle_gcs_datagram(link_name, received[0], received[1])
+            if clock() >= stop:
+                break
+        if handled:
+            bucket.tokens -= handled
+            link.counters.handled += handled
+            self._telemetry_due_us = 0  # a new destination, or a command that changes the streams
+        if bucket.tokens < 1.0:
+            link.discard(config.max_discards)
 
     def handle_gcs_datagram(self, link_name: str, data: bytes, sender: tuple[str, int]) -> None:
         """One datagram from a ground link (`link_name`: "gcs" or "api") sent from `sender`."""
         port = self.ports[link_name]
-        port.link.peers.add(sender)
         rows = port.setpoint_rows(data)
         if rows is not None:
+            port.link.add_peer(sender)
             # A datagram of nothing but setpoints for us (a ground script's stream): decoded
             # in one compiled call, with the same meaning as one by one below.
             self.vehicle.setpoints(rows, self.time_us)
@@ -398,13 +547,18 @@ class FlightController:
         try:
             messages = parse_datagram(port.codec, data)
         except Exception as exc:  # robust parsing makes this rare; never die of input
-            self.notify("warning", f"unparseable datagram on {link_name}: {exc}")
+            self.notify("warning", f"unparseable datagram on {link_name}: {exc}", reason=f"unparseable on {link_name}")
             return
+        # A sender becomes a destination of the link's telemetry once it has sent one valid
+        # frame (garbage earns no stream), and only while the link has room (Link.add_peer).
+        if any(msg.get_type() != "BAD_DATA" for msg in messages):
+            port.link.add_peer(sender)
         for msg in messages:
             try:
                 self._handle_gcs_message(link_name, sender, msg)
             except Exception as exc:  # noqa: BLE001 - one bad message must not bring the vehicle down
-                self.notify("error", f"{msg.get_type()} on {link_name} not handled: {type(exc).__name__}: {exc}")
+                self.notify("error", f"{msg.get_type()} on {link_name} not handled: {type(exc).__name__}: {exc}",
+                            reason=f"{msg.get_type()} not handled: {type(exc).__name__}")
 
     def _handle_gcs_message(self, link_name: str, sender: tuple[str, int], msg) -> None:
         kind = msg.get_type()
@@ -429,7 +583,10 @@ class FlightController:
                     port.send([self.vehicle.ack(msg, mavlink.MAV_RESULT_DENIED)], sender)
                     self.notify("warning", refusal)
                     return
-                self._pending_acks.setdefault(msg.command, []).append((link_name, sender))
+                waiting = self._pending_acks.setdefault(msg.command, [])
+                if len(waiting) >= PENDING_ACKS:
+                    del waiting[0]  # the oldest requester's ACK (never came) is given up
+                waiting.append((link_name, sender))
             self.plant.forward(msg.get_msgbuf())
             if self.log is not None:
                 self.log.write(self.log.commands, self.time_us, {"forwarded_to_plant": message_fields(msg), "link": link_name})
@@ -439,7 +596,7 @@ class FlightController:
             replies = self.param_protocols[link_name].handle(msg)
             if kind == "PARAM_SET" and self.log is not None:
                 self.log.write(self.log.params, self.time_us, {"set_request": message_fields(msg), "link": link_name})
-            port.send(replies, sender)
+            port.send(self._limit_texts(replies), sender)
             return
         replies = self.vehicle.handle(msg, self.time_us, link_name)
         if replies:
@@ -454,8 +611,19 @@ class FlightController:
         # A held session may just have been extended.
         self._try_step()
 
+    def traffic_counters(self) -> dict[str, dict[str, int]]:
+        """What the links read, dropped and ignored (docs/security.md), for the log and tests."""
+        out = {name: {"handled": p.link.counters.handled, "dropped": p.link.counters.dropped,
+                      "peers_refused": p.link.counters.peers_refused} for name, p in self.ports.items()}
+        out["plant"] = {"strangers": self.plant.strangers, "stale_steps_skipped": self.plant.stale_skipped}
+        out["notices"] = {"suppressed": self._notices.suppressed_total}
+        return out
+
     def close(self) -> None:
+        self._report_traffic()
+        self._flush_notices(everything=True)
         if self.log is not None:
+            self.log.metadata("traffic", {k: json.dumps(v) for k, v in self.traffic_counters().items()})
             self.log.close()
         self.plant.close()
         for port in self.ports.values():

@@ -103,6 +103,29 @@ class LogConfig:
 
 
 @dataclass(frozen=True)
+class PeerConfig:
+    """Whom the plant listens to (docs/security.md, "One plant, one FC"). The first sender of a
+    HEARTBEAT or HIL_ACTUATOR_CONTROLS becomes the peer; anyone else is a stranger whose
+    actuator and simulation traffic is refused and counted, until the peer has been silent for
+    `release_s` of wall time (then the next sender of peer traffic takes its place: a restarted
+    flight controller is accepted)."""
+
+    release_s: float = 1.0  # wall seconds of the peer's silence that release the lock
+    # A stranger's datagrams are read (their commands answered DENIED) at most this many per
+    # wall second, `stranger_burst` at once; the rest are dropped unread, counted.
+    stranger_reads_per_s: float = 50.0
+    stranger_burst: int = 50
+    report_period_s: float = 1.0  # wall seconds between two reports of strangers (STATUSTEXT, log)
+
+    def __post_init__(self) -> None:
+        for name in ("release_s", "stranger_reads_per_s", "report_period_s"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"{name} must be positive")
+        if self.stranger_burst < 1:
+            raise ValueError("stranger_burst must be ≥ 1")
+
+
+@dataclass(frozen=True)
 class PlantConfig:
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     start: StartConfig = field(default_factory=StartConfig)
@@ -110,6 +133,7 @@ class PlantConfig:
     sensors: SensorConfig = field(default_factory=SensorConfig)
     clock: ClockConfig = field(default_factory=ClockConfig)
     log: LogConfig = field(default_factory=LogConfig)
+    peer: PeerConfig = field(default_factory=PeerConfig)
 
 
 def load_plant_config(path: Path | None) -> PlantConfig:

@@ -288,10 +288,12 @@ class PlantLog:
         fill_log_actuators(self.values, answer, controls_slot, mode_slot, flags_slot, ARMED_MODE_FLAG)
         self.records.queue(self._time_ns(), self.values, 1 << BIT_ACTUATORS)
 
-    def command(self, msg: Any, sender: tuple[str, int]) -> None:
-        self.mcap.write(self._commands, self._time_ns(), {
-            "message": {"type": msg.get_type(), **_fields(msg)}, "sender": f"{sender[0]}:{sender[1]}",
-        })
+    def command(self, msg: Any, sender: tuple[str, int], refused: str | None = None) -> None:
+        """A command or parameter request received; `refused`: why nothing was done (a stranger's)."""
+        record = {"message": {"type": msg.get_type(), **_fields(msg)}, "sender": f"{sender[0]}:{sender[1]}"}
+        if refused is not None:
+            record["refused"] = refused
+        self.mcap.write(self._commands, self._time_ns(), record)
 
     def event(self, applied: AppliedEvent) -> None:
         e = applied.event

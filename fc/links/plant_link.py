@@ -6,10 +6,15 @@ Speed: the per-step frames (HIL_SENSOR, ODOMETRY, RAW_RPM, HIL_GPS, HIL_STATE_QU
 decoded by `sitl_common.mavlink_frames` in one compiled call and go straight into the estimate;
 anything else in a datagram (ACKs, STATUSTEXT, PARAM_VALUE, a signed or malformed frame) is
 handed to pymavlink. The answer, HIL_ACTUATOR_CONTROLS, is encoded the same way.
+
+One plant: the link takes datagrams only from its plant's address (`address`, the host as an
+IPv4 address so it compares equal to a sender's); the FC's loop drops anything else unread and
+counts it here (`note_stranger`; docs/security.md).
 """
 
 from __future__ import annotations
 
+import socket
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -73,9 +78,25 @@ class PlantTraffic:
     other: list = field(default_factory=list)  # ACKs, PARAM_VALUE, STATUSTEXT: for the GCS links
 
 
+def ipv4_address(address: tuple[str, int]) -> tuple[str, int]:
+    """`address` with its host resolved to the dotted IPv4 form a UDP sender is reported in
+    ("localhost" → "127.0.0.1"); unchanged if it does not resolve (sending will say why)."""
+    host, port = address
+    try:
+        return socket.gethostbyname(host), port
+    except OSError:
+        return host, port
+
+
 class PlantLink:
     def __init__(self, plant_address: tuple[str, int], estimator: Estimator, system_id: int, component_id: int) -> None:
-        self.address = plant_address
+        self.address = ipv4_address(plant_address)
+        # Datagrams from anyone but the plant (dropped unread by the FC's loop), the count when
+        # last reported, and the newest such sender.
+        self.strangers = 0
+        self.strangers_reported = 0
+        self.last_stranger: tuple[str, int] | None = None
+        self.stale_skipped = 0  # sensor datagrams skipped for a newer one behind them (FlightController._drain_plant)
         self.endpoint = UdpEndpoint()  # any free local port: the plant answers whoever sends
         self.codec = make_codec(system_id, component_id)
         self.estimator = estimator
@@ -96,6 +117,11 @@ class PlantLink:
         self._controls = HIL_ACTUATOR_CONTROLS.slot("controls")
         self._mode = HIL_ACTUATOR_CONTROLS.slot("mode")
         self._encoder = FrameEncoder([HIL_ACTUATOR_CONTROLS], [range(HIL_ACTUATOR_CONTROLS.slots)])
+
+    def note_stranger(self, sender: tuple[str, int]) -> None:
+        """A datagram from `sender`, not the plant: ignored, counted."""
+        self.strangers += 1
+        self.last_stranger = sender
 
     def hello(self) -> None:
         """Announce ourselves so the plant knows where to send (it waits for a first datagram)."""

@@ -41,6 +41,8 @@ class SteppedPlant(Protocol):
     (`plant_sitl.app.PlantProcess` is the implementation; the clock never reaches past this.)"""
 
     peer: tuple[str, int] | None
+    peer_heard_s: float  # when the peer was last heard (time.monotonic()); lockstep sets it per step
+    sent_since_heard: int  # datagrams sent to the peer since (send_to_peer counts; lockstep resets per step)
 
     @property
     def step_index(self) -> int: ...
@@ -83,7 +85,9 @@ def run_lockstep(proc: SteppedPlant, clock: ClockConfig, end_step: int | None, c
         proc.after_send()  # the log's encoding, while the flight controller computes
         target = proc.time_us
         want_next = end_step is None or proc.step_index + 1 < end_step
-        silent_since = time.monotonic()
+        # (the peer answered the previous step just now: its lock holds, docs/security.md)
+        proc.peer_heard_s = silent_since = time.monotonic()
+        proc.sent_since_heard = 0
         last_send = silent_since
         spin_until = perf_counter() + spin_s if spin_s > 0.0 else 0.0
         while True:

@@ -58,6 +58,7 @@ from sitl_common.sim_protocol import (
     HIL_STATE_QUATERNION,
     ODOMETRY,
     RAW_RPM,
+    PLANT_COMMANDS,
     PLANT_COMPONENT_ID,
     ROTOR_SPEED_MAX_RAD_S,
     ROTOR_SPEED_MIN_RAD_S,
@@ -239,6 +240,9 @@ class PlantBridge:
         self._mode = self.mode_slot = HIL_ACTUATOR_CONTROLS.slot("mode")
         self._flags = self.flags_slot = HIL_ACTUATOR_CONTROLS.slot("flags")
         self.last_requests: list[mavlink.MAVLink_message] = []  # commands/params of the last datagram
+        # A codec of its own for strangers' datagrams (`stranger_datagram`): their frames must not
+        # touch the peer's parser state or counters.
+        self._stranger_codec = make_codec(SYSTEM_ID, PLANT_COMPONENT_ID)
         self._statustext_count = 0
         # What the compiled GPS and ground-truth fills need (GPS_PARAMS, TRUTH_PARAMS layouts).
         g = sim.sensors.config.gps
@@ -309,6 +313,31 @@ class PlantBridge:
                 incoming.replies.extend(self.params.handle(msg, self.codec, self.notify))
             elif kind == "BAD_DATA":
                 self.notify("warning", "bad MAVLink data received (ignored)")
+        return incoming
+
+    def stranger_datagram(self, data: bytes) -> Incoming:
+        """A datagram from someone who is not the peer (docs/security.md): nothing in it is
+        applied. Each simulation command in it (a plant command, or any command for the plant's
+        component) is answered MAV_RESULT_DENIED (to the sender); its commands and parameter
+        requests are in `last_requests` (for the log); `is_peer_traffic` says whether it would
+        have been peer traffic."""
+        incoming = Incoming()
+        self.last_requests = []
+        try:
+            messages = parse_datagram(self._stranger_codec, data)
+        except Exception:  # noqa: BLE001 - robust parsing makes this rare; a stranger's garbage is just dropped
+            return incoming
+        for msg in messages:
+            kind = msg.get_type()
+            if kind in ("HIL_ACTUATOR_CONTROLS", "HEARTBEAT"):
+                incoming.is_peer_traffic = True
+            elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+                self.last_requests.append(msg)
+                if msg.target_system in (0, SYSTEM_ID) and (
+                        msg.command in PLANT_COMMANDS or msg.target_component == PLANT_COMPONENT_ID):
+                    incoming.replies.append(self._ack(msg, mavlink.MAV_RESULT_DENIED, 0))
+            elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+                self.last_requests.append(msg)  # refused without an answer: no parameter is a stranger's business
         return incoming
 
     def lockstep_answer(self, data: bytes, target_us: int) -> int:
