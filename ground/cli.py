@@ -367,8 +367,6 @@ def _jobs(args, flights: int = 1) -> int:
 def _search_gains(scenario, args, params) -> int:
     """§4.4: the lowest c1 (inner K1 multiplier) keeping NTSMC alive for each c2 of a grid: a
     bisection sweep (ground.sweep) on a log scale, c1 ∈ [1, 32] to a ratio of 1.15."""
-    import dataclasses
-
     from ground.sweep import Bisection, SweepProgress, SweepSpec, plan_points, run_sweep
 
     base = args.log_dir / (args.run_name or f"{scenario.name}-gain-search-{_stamp()}")
@@ -385,7 +383,7 @@ def _search_gains(scenario, args, params) -> int:
     points = plan_points(spec)
     workers = _jobs(args, len(grid))
     progress = None if args.quiet else SweepProgress(len(points), out=lambda line: print(line, flush=True))
-    result = run_sweep(dataclasses.replace(spec), base, workers=workers, options=_options(args, workers),
+    result = run_sweep(spec, base, workers=workers, options=_options(args, workers),
                        report=progress, planned=None if progress is None else progress.add)
     found = []
     for line in result.boundaries:

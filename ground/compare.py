@@ -40,8 +40,8 @@ def relative_difference(a: float, b: float) -> float:
     return abs(a - b) / max(abs(a), abs(b))
 
 
-def compare(before: dict, after: dict, step_s: float, rel: float) -> tuple[list[str], list[str]]:
-    """(violations, notes) for one pair of results."""
+def compare(before: dict, after: dict, step_s: float, rel: float) -> tuple[list[str], list[tuple[str, float]]]:
+    """(violations, differences within tolerance as (path, relative difference)) for one pair."""
     problems, notes = [], []
     if before.get("crashed") != after.get("crashed"):
         problems.append(f"crashed {before.get('crashed')} → {after.get('crashed')}")
@@ -62,7 +62,7 @@ def compare(before: dict, after: dict, step_s: float, rel: float) -> tuple[list[
         if d > rel:
             problems.append(f"{path}: {vb} → {va} ({d:.2%})")
         elif d > 0:
-            notes.append(f"{path}: {d:.1e}")
+            notes.append((path, d))
     problems += [f"{path}: new in the second set ({v!r})" for path, v in a_leaves.items()]
     return problems, notes
 
@@ -83,11 +83,11 @@ def compare_dirs(before_dir: Path, after_dir: Path, step_s: float = 0.002, rel: 
             continue
         before, after = (json.loads(p.read_text()) for p in (before_dir / run, other))
         problems, notes = compare(before, after, step_s, rel)
-        worst = max((float(n.rsplit(": ", 1)[1]) for n in notes), default=0.0)
+        worst = max((d for _, d in notes), default=0.0)
         state = "CRASHED" if after.get("crashed") else "flew"
         verdict = "DIFFERS" if problems else ("identical" if not notes else f"within {rel:.0%} (largest {worst:.1e})")
         print(f"{run.parent}: {state}; {verdict}", file=out)
-        for line in problems + (notes if verbose else []):
+        for line in problems + ([f"{path}: {d:.1e}" for path, d in notes] if verbose else []):
             print(f"    {line}", file=out)
         failed += bool(problems)
     print(f"{len(runs) - failed} of {len(runs)} runs agree", file=out)

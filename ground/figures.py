@@ -218,7 +218,9 @@ def sweep_figures(out_dir: Path, metric: str = "max_ep_after_5p9_m") -> list[Pat
         rows = [r for r in csv.DictReader(f) if r["status"] == "ok"]
     if not rows:
         return []
-    axes = [c for c in rows[0] if c not in _SWEEP_COLUMNS]
+    from ground.sweep import RESULT_CSV_COLUMNS
+
+    axes = [c for c in rows[0] if c not in RESULT_CSV_COLUMNS]
 
     def numeric(axis: str) -> bool:
         try:
@@ -271,10 +273,6 @@ def _boundary_figure(out_dir: Path) -> list[Path]:
     ax.grid(alpha=0.3)
     ax.legend()
     return [_save(fig, out_dir / "sweep_boundary.png")]
-
-
-_SWEEP_COLUMNS = {"status", "crashed", "crash_time_s", "max_ep_after_5p9_m", "max_sp_after_2p2_m",
-                  "rotor_cmd_total_variation_rad_s_per_s", "rms_ep_after_5p9_m", "sro_recovery_s", "point", "error"}
 
 
 def _sweep_value(r: dict, metric: str) -> float:

@@ -52,14 +52,16 @@ from ground.batch import Flight, FlightOutcome, fly_batch
 from ground.processes import StackOptions
 from ground.scenario import CONTROLLERS, Scenario, scenario_data, scenario_from_data
 from sitl_common.config_io import ConfigError, load_toml
+from sitl_common.numba_cache import source_hash
 
 # results.json values every row carries (dotted paths; the names are results.json's own).
 RESULT_COLUMNS = ("outer.max_ep_after_5p9_m", "outer.max_sp_after_2p2_m",
                   "chattering.rotor_cmd_total_variation_rad_s_per_s", "outer.rms_ep_after_5p9_m",
                   "inner.sro_recovery_s")
+# results.csv's columns after the axes' (the figures tell axes from results by these).
+RESULT_CSV_COLUMNS = ("status", "crashed", "crash_time_s", *(c.rsplit(".", 1)[1] for c in RESULT_COLUMNS),
+                      "point", "error")
 _SPEC_KEYS = {"base", "duration_s", "keep", "axes", "sample", "ranges", "bisect"}
-_REPO = Path(__file__).resolve().parents[1]
-_SOURCE_PACKAGES = ("plant_sitl", "fc", "ground", "sitl_common")
 
 
 @dataclass(frozen=True)
@@ -257,13 +259,7 @@ def _set_path(data: dict[str, Any], dotted: str, value: Any) -> None:
 def code_identity() -> str:
     """A hash of the product's source (every .py and .toml of the four packages): a point flown by
     other code is another point."""
-    digest = hashlib.sha256()
-    for package in _SOURCE_PACKAGES:
-        for path in sorted((_REPO / package).rglob("*")):
-            if path.suffix in (".py", ".toml") and "__pycache__" not in path.parts:
-                digest.update(str(path.relative_to(_REPO)).encode())
-                digest.update(path.read_bytes())
-    return digest.hexdigest()[:16]
+    return source_hash((".py", ".toml"))
 
 
 def _param_spec(name: str):
@@ -489,10 +485,9 @@ def _lookup(results: dict | None, dotted: str) -> Any:
 
 
 def _write_csv(path: Path, axes: Sequence[str], rows: list[PointResult]) -> None:
-    metric_names = [c.rsplit(".", 1)[1] for c in RESULT_COLUMNS]
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow([*axes, "status", "crashed", "crash_time_s", *metric_names, "point", "error"])
+        w.writerow([*axes, *RESULT_CSV_COLUMNS])
         for r in rows:
             values = dict(r.point.values)
             res = r.results or {}

@@ -1084,25 +1084,21 @@ class LogFile:
         have gives an empty list (its absence is the caller's to judge)."""
         if topic not in self.topics():
             return []
-        ids, rows = self._rows(topic)
-        out = []
-        for (cid, t_ns), payload in zip(rows[:, 1:3].tolist(), self._payloads(rows)):
-            info = self.channels[cid]
-            message = (self._layout(cid, payload).to_dict(payload) if info.message_encoding == ROS1_MESSAGE_ENCODING
-                       else json.loads(payload))
-            out.append((t_ns, message))
-        return out
+        _, rows = self._rows(topic)
+        return [(t_ns, self._decode(cid, payload)) for (cid, t_ns), payload in zip(rows[:, 1:3].tolist(),
+                                                                                   self._payloads(rows))]
+
+    def _decode(self, channel_id: int, payload: bytes) -> dict[str, Any]:
+        """One message as a dict, ROS 1 or JSON by its channel."""
+        if self.channels[channel_id].message_encoding == ROS1_MESSAGE_ENCODING:
+            return self._layout(channel_id, payload).to_dict(payload)
+        return json.loads(payload)
 
     def messages(self) -> Iterator[tuple[str, int, dict[str, Any]]]:
         """(topic, log time ns, message as a dict) in file order. ROS 1 payloads become nested
         dicts; NaN floats come back as None in both encodings."""
         for blob, cid, t_ns, start, length in self._index.tolist():
-            info = self.channels[cid]
-            payload = self._blobs[blob][start:start + length].tobytes()
-            if info.message_encoding == ROS1_MESSAGE_ENCODING:
-                yield info.topic, t_ns, self._layout(cid, payload).to_dict(payload)
-            else:
-                yield info.topic, t_ns, json.loads(payload)
+            yield self.channels[cid].topic, t_ns, self._decode(cid, self._blobs[blob][start:start + length].tobytes())
 
 
 def _read_string(data: bytes, pos: int) -> tuple[str, int]:

@@ -28,13 +28,15 @@ KEEP = 3
 
 
 @functools.cache  # (pure: the tree does not change under a running process)
-def source_hash() -> str:
-    """A hash of every .py file of the four packages (paths and contents)."""
+def source_hash(suffixes: tuple[str, ...] = (".py",)) -> str:
+    """A hash of every file of the four packages ending in one of `suffixes` (paths and contents):
+    the kernels' identity (.py), or with .toml the product's as a sweep records it."""
     digest = hashlib.sha256()
     for package in PACKAGES:
-        for path in sorted((REPO / package).rglob("*.py")):
-            digest.update(str(path.relative_to(REPO)).encode())
-            digest.update(path.read_bytes())
+        for path in sorted((REPO / package).rglob("*")):
+            if path.suffix in suffixes and "__pycache__" not in path.parts:
+                digest.update(str(path.relative_to(REPO)).encode())
+                digest.update(path.read_bytes())
     return digest.hexdigest()[:16]
 
 
