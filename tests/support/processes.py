@@ -21,10 +21,13 @@ class PlantProcess:
     """`python -m plant_sitl run` on a free loopback port (ground.processes.Managed: stderr to a
     file, SIGTERM then SIGKILL)."""
 
-    def __init__(self, tmp: Path, *args: str, log: bool = True) -> None:
+    def __init__(self, tmp: Path, *args: str, log: bool = True, port_file: Path | None = None,
+                 log_dir: Path | None = None) -> None:
         self.tmp = tmp
-        self.port_file = tmp / f"plant-port-{time.monotonic_ns()}"
-        self.log_dir = tmp / "run"
+        tmp.mkdir(parents=True, exist_ok=True)
+        self.port_file = port_file if port_file is not None else tmp / f"plant-port-{time.monotonic_ns()}"
+        self.port_file.unlink(missing_ok=True)
+        self.log_dir = log_dir if log_dir is not None else tmp / "run"
         cmd = ["plant_sitl", "run", "--port", "0", "--port-file", str(self.port_file), "--quiet"]
         cmd += ["--log-dir", str(self.log_dir)] if log else ["--no-log"]
         cmd += list(args)
@@ -54,17 +57,45 @@ class PlantProcess:
         self.terminate()
 
 
+class ImpairProcess:
+    """`python -m sitl_common.impair` (the seeded impairment proxy) on free loopback ports:
+    `ports["listen"]` is where the client sends, `ports["upstream"]` where the server hears it
+    from. `stats()` stops it and returns its JSON summary."""
+
+    def __init__(self, tmp: Path, *args: str) -> None:
+        tmp.mkdir(parents=True, exist_ok=True)
+        stamp = time.monotonic_ns()
+        self.port_file = tmp / f"impair-ports-{stamp}.json"
+        self.stats_file = tmp / f"impair-stats-{stamp}.json"
+        cmd = ["sitl_common.impair", "--port-file", str(self.port_file), "--stats-file", str(self.stats_file), *args]
+        self._managed = Managed(f"impair-{stamp}", cmd, tmp)
+        self.proc = self._managed.proc
+        self.ports = json.loads(self._managed.ready(self.port_file, 60.0))
+
+    def stats(self) -> dict:
+        self._managed.terminate(signal.SIGTERM)
+        return json.loads(self.stats_file.read_text())
+
+    def terminate(self) -> None:
+        self._managed.terminate(signal.SIGTERM)
+
+
 class FcProcess:
     """`python -m fc` on free loopback ports (in `ports`: "gcs", "api", "plant_local"), talking
     to `plant_port`; its GCS link sends to `gcs_port` (a GcsPeer's port), its API link to
     `api_port` (0: to no one until a client speaks to it, as MAVSDK's udpout:// does)."""
 
-    def __init__(self, tmp: Path, plant_port: int, gcs_port: int, api_port: int, *args: str,
-                 log: bool = True, quiet: bool = True) -> None:
+    def __init__(self, tmp: Path, plant_port: int | Path, gcs_port: int, api_port: int, *args: str,
+                 log: bool = True, quiet: bool = True, log_dir: Path | None = None) -> None:
+        """plant_port: the plant's port, or the path of the file the plant writes its port to
+        (the FC re-reads it when the plant is lost: a restarted plant may be elsewhere)."""
         self.tmp = tmp
+        tmp.mkdir(parents=True, exist_ok=True)
         self.ports_file = tmp / f"fc-ports-{time.monotonic_ns()}.json"
-        self.log_dir = tmp / "run"
-        cmd = ["fc", "--plant", f"127.0.0.1:{plant_port}",
+        self.log_dir = log_dir if log_dir is not None else tmp / "run"
+        plant = (["--plant-port-file", str(plant_port)] if isinstance(plant_port, Path)
+                 else ["--plant", f"127.0.0.1:{plant_port}"])
+        cmd = ["fc", *plant,
                "--gcs-port", str(gcs_port), "--gcs-local-port", "0",
                "--api-port", str(api_port), "--api-local-port", "0",
                "--ports-file", str(self.ports_file)]
