@@ -42,6 +42,7 @@ from fc.log import OUTPUT_CODES, SIGNALS, FcLog, message_fields
 from fc.params.store import ParameterStore
 from fc.quadrotor.cascade import DIAGNOSTICS, Cascade
 from fc.state import Estimate, Reference
+from fc.vehicle.telemetry import TELEMETRY_COMMANDS
 from fc.vehicle.vehicle import Vehicle, commander_config
 from sitl_common.airframe import BEBOP2, Airframe
 from sitl_common.config_io import to_dict
@@ -61,6 +62,17 @@ PLANT_READS = 256
 # Notices of these levels are rate-limited (refusals and warnings are what traffic can trigger
 # at will); info (state changes) and critical (failsafes) always go out.
 LIMITED_LEVELS = frozenset(("notice", "warning", "error"))
+# The plant is reported lost after this much wall time without a datagram from it: a realtime
+# plant sends every 2 ms, a lockstep one re-sends an unanswered step every 20 ms (clock.
+# resend_after_s), so only a plant that stopped (killed, suspended) or a machine that did not
+# run it for that long stays this silent (the latter is reported and forgotten when it sends).
+PLANT_SILENCE_S = 0.5
+# A retransmitted command (same link, sender, command and parameters) within this wall time of
+# the one executed is answered with the same ACK and not executed again (`_repeated_command`).
+REPEAT_WINDOW_S = 3.0
+MAX_REMEMBERED_COMMANDS = 64
+# Commands that only ask (a message, an interval): answered afresh each time they come.
+_QUERY_COMMANDS = TELEMETRY_COMMANDS
 _HIL_SENSOR_ID = mavlink.MAVLINK_MSG_ID_HIL_SENSOR
 _SEVERITY = {"debug": 7, "info": 6, "notice": 5, "warning": 4, "error": 3, "critical": 2}
 
@@ -69,6 +81,20 @@ def _sensors(data: bytes) -> bool:
     """Whether a plant datagram starts with a HIL_SENSOR (a step's sensors; MAVLink 2: magic
     0xFD, message id in bytes 7-9)."""
     return len(data) > 10 and data[0] == 0xFD and data[7] | data[8] << 8 | data[9] << 16 == _HIL_SENSOR_ID
+
+
+def _sensor_time_us(data: bytes) -> int | None:
+    """time_usec of the HIL_SENSOR a plant datagram starts with (the first field on the wire,
+    after MAVLink 2's 10-byte header; a payload's trailing zeros may be cut), else None."""
+    if not _sensors(data):
+        return None
+    return int.from_bytes(data[10:18].ljust(8, b"\0"), "little")
+
+
+def _command_values(msg) -> tuple:
+    """A command's fields but its confirmation counter, NaN made comparable."""
+    values = (getattr(msg, name) for name in msg.get_fieldnames() if name != "confirmation")
+    return tuple("nan" if isinstance(v, float) and v != v else v for v in values)
 
 
 def warm_up(config: FcConfig) -> None:
@@ -149,14 +175,6 @@ class FlightController:
     def __init__(self, config: FcConfig) -> None:
         self.config = config
         warm_up(config)
-        # One signal vector for the estimate, the reference, the cascade's diagnostics and the
-        # status slots (fc.log.SIGNALS): each owner gets its slice; the log encodes it as it is.
-        self.signals = SIGNALS.bus()
-        values = self.signals.values
-        n_est, n_ref = Estimate.RECORD.slots, Reference.RECORD.slots
-        self._diagnostics = values[n_est + n_ref:n_est + n_ref + DIAGNOSTICS.slots]
-        self._status_slots = values[SIGNALS.span("status")]
-        self.estimator = Estimator(Estimate(values[:n_est]))
         # The controller: a built-in one or the user's (ValueError if `controller` names none);
         # every controller's parameters are in the table from the start (param_index is fixed).
         self.choice = resolve(config.controller)
@@ -176,7 +194,6 @@ class FlightController:
             live = LiveTap(open_live(config.live_url, "fc"))
         self.log = FcLog(config.log_path, config.log_profile, live, config.control_period_s) \
             if config.log_path is not None else None
-        self.plant = PlantLink(config.plant_address, self.estimator, SYSTEM_ID, FC_COMPONENT_ID)
         self.ports: dict[str, MavlinkPort] = {}
         for link_config in (config.gcs, config.api):
             self.ports[link_config.name] = MavlinkPort(Link(link_config), SYSTEM_ID, FC_COMPONENT_ID)
@@ -188,26 +205,25 @@ class FlightController:
         self.signing = signing_policy(config)
         for link_id, port in enumerate(self.ports.values()):
             self.signing.attach(port.codec, link_id)
-        self.cascade = self._build_cascade()
-        self._cascade_dirty = False
         self.params.on_change.append(self._on_param_change)
-        self.vehicle = Vehicle(self.params, self.estimator, math.sqrt(self.cascade.model.hover_rotor_speed_sq_rad2_s2),
-                               tuple(self.ports), Reference(values[n_est:n_est + n_ref]))
-        if config.hold_at_start:
-            self.vehicle.session_horizon_us = -1
-            self.vehicle.commander.reconfigure(
-                commander_config(self.params, self.vehicle.hover_rotor_speed_rad_s, scripted=True))
+        self.vehicle: Vehicle | None = None
+        self._start_session()
+        self.plant = PlantLink(config.plant_address, self.estimator, SYSTEM_ID, FC_COMPONENT_ID)
         self.selector = selectors.DefaultSelector()
         self.selector.register(self.plant.endpoint.sock, selectors.EVENT_READ, "plant")
         for name, port in self.ports.items():
             self.selector.register(port.link.endpoint.sock, selectors.EVENT_READ, name)
         self._plant_port_known = config.plant_port_file is None
-        self.pending_step_us: int | None = None
-        self.time_us = 0
-        self._telemetry_due_us = 0  # no telemetry is due before this FC time (reset by GCS traffic)
-        self.routed = RoutedCommands()  # commands forwarded to the plant, awaiting its ACK
         self._last_wall_heartbeat = 0.0
         self._sensors_seen = False
+        # The plant's liveness (wall clock): when a datagram of it was last read, whether it is
+        # reported lost (docs/security.md, "Killed processes"), and the simulator sessions seen.
+        self._plant_heard_s = time.monotonic()
+        self._plant_lost = False
+        self.sessions = 1
+        # The last command executed per (link, sender, command): its parameters and ACK, so that
+        # a retransmission is answered without being executed twice (`_repeated_command`).
+        self._last_commands: dict[tuple[str, tuple[str, int], int], tuple[tuple, int, list, float]] = {}
         # The compiled control step (fc/fast_step.py); None: every step through Python.
         self._fast: fc_fast.FastStep | None = fc_fast.FastStep(self) if config.fast_step else None
         self._statustext_id = 0
@@ -218,7 +234,6 @@ class FlightController:
         self.steps = 0
         if self._fast is not None:
             fc_fast.warm_up(self)
-        self.vehicle.arm_check = self._controller_arm_check
         if self.guard is not None:
             reason = self._controller_check()
             if reason is not None:
@@ -228,6 +243,46 @@ class FlightController:
             self.log.metadata("parameters", {k: repr(v) for k, v in self.params.snapshot().items()})
             self.log.metadata("controller", {"spec": config.controller, "class": f"{self.choice.cls.__module__}."
                                              f"{self.choice.cls.__qualname__}"})
+
+    def _start_session(self) -> None:
+        """The flight state of one simulator session: the signal bus, estimator, cascade (and
+        guarded controller) and vehicle (commander, setpoints, home) as at start-up; what
+        outlives a session (parameters, links, telemetry rates the ground stations asked for, the
+        mission, the log) is kept. At start, and when a restarted plant's clock begins again
+        (`_new_session`)."""
+        config = self.config
+        # One signal vector for the estimate, the reference, the cascade's diagnostics and the
+        # status slots (fc.log.SIGNALS): each owner gets its slice; the log encodes it as it is.
+        self.signals = SIGNALS.bus()
+        values = self.signals.values
+        n_est, n_ref = Estimate.RECORD.slots, Reference.RECORD.slots
+        self._diagnostics = values[n_est + n_ref:n_est + n_ref + DIAGNOSTICS.slots]
+        self._status_slots = values[SIGNALS.span("status")]
+        self.estimator = Estimator(Estimate(values[:n_est]))
+        self.guard = None  # (a controller that failed in the last session gets a fresh start)
+        self.cascade = self._build_cascade()
+        self._cascade_dirty = False
+        previous = self.vehicle
+        self.vehicle = Vehicle(self.params, self.estimator, math.sqrt(self.cascade.model.hover_rotor_speed_sq_rad2_s2),
+                               tuple(self.ports), Reference(values[n_est:n_est + n_ref]))
+        self.vehicle.arm_check = self._controller_arm_check
+        if previous is not None:
+            self.params.on_change.remove(previous._on_param_change)
+            self.vehicle.mission = previous.mission
+            self.vehicle.schedulers = previous.schedulers
+            self.vehicle.restart_telemetry_clock()
+        if config.hold_at_start:
+            self.vehicle.session_horizon_us = -1
+            self.vehicle.commander.reconfigure(
+                commander_config(self.params, self.vehicle.hover_rotor_speed_rad_s, scripted=True))
+        self.pending_step_us: int | None = None
+        self.time_us = 0
+        self._telemetry_due_us = 0  # no telemetry is due before this FC time (reset by GCS traffic)
+        # Commands forwarded to the plant, awaiting its ACK: those the old plant will never
+        # answer are answered FAILED now, not after their timeout.
+        if getattr(self, "routed", None) is not None:
+            self._answer_routed(self.routed.expired(math.inf), "the plant restarted")
+        self.routed = RoutedCommands()
 
     # ------------------------------------------------------------------ setup
     def _build_cascade(self) -> Cascade:
@@ -398,8 +453,14 @@ class FlightController:
                     self._drain_gcs(key.data)
                     self._drain_plant()
             now = time.monotonic()
-            if self.plant.answered_us < 0 and now - last_hello > 0.5:
-                self.plant.hello()  # the plant may have started after us
+            if self._sensors_seen and not self._plant_lost and now - self._plant_heard_s > PLANT_SILENCE_S:
+                self._plant_went_silent(now)
+            if (self.plant.answered_us < 0 or self._plant_lost) and now - last_hello > 0.5:
+                # The plant may have started after us, or been restarted (on the address the
+                # port file now names, if there is one): it waits for a first datagram.
+                if self._plant_lost and (port := self._plant_port_from_file()) is not None:
+                    self.plant.address = (self.plant.address[0], port)
+                self.plant.hello()
                 last_hello = now
             self._try_step()
             self._pace_parameters()
@@ -412,6 +473,60 @@ class FlightController:
                 self._report_traffic()
                 if self._notices.pending:
                     self._flush_notices()
+                if self._plant_lost and self.log is not None:
+                    # FC time stands still, so the log's flush by log time would wait for the
+                    # plant: what was logged meanwhile (notices, commands) goes to the file now.
+                    self.log.mcap.flush()
+
+    def _plant_went_silent(self, now: float) -> None:
+        """No datagram from the plant for PLANT_SILENCE_S of wall time (it was killed, or is
+        stopped): said at once (STATUSTEXT, a heartbeat in MAV_STATE_EMERGENCY armed or CRITICAL),
+        the log flushed; the FC keeps serving its ground links and waits for the plant."""
+        self._plant_lost = True
+        self.vehicle.simulator_lost = True
+        self.notify("critical", f"simulator lost: no data from the plant for {now - self._plant_heard_s:.1f} s "
+                                f"(at t = {self.time_us / 1e6:.3f} s); waiting for it")
+        self._send_all(self.vehicle.heartbeat_messages())
+        if self.log is not None:
+            self.log.mcap.flush()
+
+    def _plant_back(self, data: bytes) -> None:
+        """The first plant datagram after `_plant_went_silent`: the same session resumed (its
+        clock went on), or a new one (a restarted plant, its clock begun again: `_new_session`)."""
+        t = _sensor_time_us(data)
+        if t is None:
+            return  # (an ACK or a text: wait for sensors to tell which)
+        self._plant_lost = False
+        self.vehicle.simulator_lost = False
+        silent_s = time.monotonic() - self._plant_heard_s
+        if t < self.plant.answered_us:
+            self._new_session(t)
+        else:
+            self.notify("info", f"simulator back after {silent_s:.1f} s (t = {t / 1e6:.3f} s)")
+
+    def _new_session(self, t_us: int) -> None:
+        """A restarted plant: its clock begins again at `t_us`, earlier than the last step we
+        answered, so its data is a new session, not stale data. The flight state starts afresh
+        (`_start_session`: disarmed, the estimate, home and setpoints empty); parameters, links,
+        stream rates, the mission and the log go on. The log's records of the new session carry
+        the new plant's times (so they start again near 0): the notice and the `session` record
+        in /fc/status mark where."""
+        ended_us = self.plant.answered_us
+        if self.log is not None:
+            self.log.mcap.flush()  # the old session's records in their own chunks
+        self._start_session()
+        self.plant.estimator = self.estimator
+        self.plant.answered_us = -1  # (and so no answer of the old session is re-sent: none matches)
+        if self._fast is not None:
+            self._fast = fc_fast.FastStep(self)
+        self.sessions += 1
+        self.time_us = t_us
+        if self.log is not None:
+            self.log.write(self.log.status, t_us, {"session": self.sessions, "previous_session_ended_us": ended_us})
+        self.notify("warning", f"new simulator session {self.sessions}: the plant's clock began again at "
+                               f"t = {t_us / 1e6:.3f} s (the last session ended at {ended_us / 1e6:.3f} s); "
+                               "vehicle state reset, disarmed", reason="new simulator session")
+        self._send_all(self.vehicle.heartbeat_messages())
 
     def _report_traffic(self) -> None:
         """Once per wall second: what the links dropped and what came from strangers on the
@@ -443,19 +558,25 @@ class FlightController:
 
     def _waiting_for_port_file(self) -> bool:
         """True while the plant's port file (FcConfig.plant_port_file) has not appeared."""
-        path = self.config.plant_port_file
-        if path is None or self._plant_port_known:
+        if self._plant_port_known:
             return False
-        try:
-            text = path.read_text().strip()
-        except OSError:
+        port = self._plant_port_from_file()
+        if port is None:
             return True
-        if not text:
-            return True
-        self.plant.address = (self.plant.address[0], int(text))
+        self.plant.address = (self.plant.address[0], port)
         self._plant_port_known = True
         self.plant.hello()
         return False
+
+    def _plant_port_from_file(self) -> int | None:
+        """The port FcConfig.plant_port_file names, None while it is absent, empty or unreadable."""
+        path = self.config.plant_port_file
+        if path is None:
+            return None
+        try:
+            return int(path.read_text().strip())
+        except (OSError, ValueError):
+            return None
 
     def _spin_for_plant(self, spin_s: float) -> bool:
         """Poll the plant socket without sleeping (see FcConfig.spin_s): each datagram is handled
@@ -521,6 +642,9 @@ class FlightController:
                 plant.note_stranger(received[1])
 
     def _plant_datagram(self, data: bytes) -> None:
+        self._plant_heard_s = time.monotonic()
+        if self._plant_lost:
+            self._plant_back(data)
         fast = self._fast
         if fast is not None and self.plant.plain_codec:
             code, n, t, known, carried = fast.step(data, self._steady_now())
@@ -779,9 +903,15 @@ class FlightController:
                 self.log.write(self.log.params, self.time_us, {"set_request": message_fields(msg), "link": link_name})
             port.send(self._limit_texts(replies), sender)
             return
+        once = kind in ("COMMAND_LONG", "COMMAND_INT") and msg.command not in _QUERY_COMMANDS
+        if once and (repeated := self._repeated_command(link_name, sender, msg)) is not None:
+            port.send(repeated, sender)  # a retransmission: the same answer, nothing done again
+            return
         replies = self.vehicle.handle(msg, self.time_us, link_name, sender)
         if replies:
             port.send(self._limit_texts(replies), sender)  # (the mission protocol's refusals are texts too)
+        if once:
+            self._remember_command(link_name, sender, msg, replies)
         # Script-hold commands pace the clock; they arrive at wall-clock-dependent FC times, so
         # they stay in /fc/mavlink/in only and /fc/commands stays deterministic.
         if self.log is not None and kind in ("COMMAND_LONG", "COMMAND_INT", "SET_MODE") and getattr(msg, "command", None) != FC_CMD_SCRIPT_HOLD:
@@ -832,6 +962,28 @@ class FlightController:
             self.notify("warning", f"command {request.command} failed: {why}", reason=f"routed: {why}")
             if self.log is not None:
                 self.log.write(self.log.commands, self.time_us, {"routed_failed": request.command, "why": why})
+
+    def _repeated_command(self, link_name: str, sender: tuple[str, int], msg) -> list | None:
+        """The replies to send again if `msg` retransmits the command executed last from this
+        sender on this link (MAVLink's rule: a re-sent COMMAND_LONG carries confirmation > 0; a
+        datagram the network duplicated has the same sequence number), with the same parameters,
+        within REPEAT_WINDOW_S; else None (execute it). A GCS re-sends a command whose ACK it
+        did not get: on a lossy link "arm" or "takeoff" must not happen twice."""
+        last = self._last_commands.get((link_name, sender, msg.command))
+        if last is None:
+            return None
+        values, seq, replies, when = last
+        if time.monotonic() - when > REPEAT_WINDOW_S or values != _command_values(msg):
+            return None
+        if getattr(msg, "confirmation", 0) > 0 or msg.get_seq() == seq:
+            return replies
+        return None
+
+    def _remember_command(self, link_name: str, sender: tuple[str, int], msg, replies: list) -> None:
+        commands = self._last_commands
+        if len(commands) >= MAX_REMEMBERED_COMMANDS:
+            commands.pop(next(iter(commands)))  # the oldest (a flood from many ports stays bounded)
+        commands[(link_name, sender, msg.command)] = (_command_values(msg), msg.get_seq(), replies, time.monotonic())
 
     def traffic_counters(self) -> dict[str, dict[str, int]]:
         """What the links read, dropped and ignored (docs/security.md), for the log and tests."""

@@ -139,6 +139,9 @@ def _batch_args(p: argparse.ArgumentParser) -> None:
 
 def _link_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--listen-port", type=int, default=14550, help="UDP port the FC sends to (its GCS link; default %(default)s)")
+    p.add_argument("--fc", metavar="HOST:PORT",
+                   help="the FC's GCS port, spoken to first (as QGC's manual UDP link does); default: wait until the "
+                        "FC sends to --listen-port")
     p.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the FC (default %(default)s)")
     p.add_argument("--signing-key-file", type=Path, metavar="FILE",
                    help="sign with the key of the passphrase in FILE (an FC started with the same "
@@ -183,14 +186,18 @@ def main(argv: list[str] | None = None) -> int:
 # ---------------------------------------------------------------------------- fly / fault
 def _connect(args):
     from ground.link import GroundLink, LinkTimeout
+    from sitl_common.mavlink_io import parse_hostport
     from sitl_common.signing import SigningError, read_key_file
 
     try:
         key = read_key_file(args.signing_key_file) if args.signing_key_file is not None else None
+        fc_address = parse_hostport(args.fc) if args.fc else None
     except SigningError as exc:
         raise CliError(str(exc))
+    except ValueError as exc:
+        raise CliError(f"--fc: {exc}")
     try:
-        link = GroundLink(listen_port=args.listen_port, signing_key=key)
+        link = GroundLink(listen_port=args.listen_port, fc_address=fc_address, signing_key=key)
     except OSError as exc:
         raise CliError(f"cannot listen on UDP {args.listen_port}: {exc.strerror} (is a ground station already using it?)")
     try:
@@ -298,7 +305,7 @@ def _fault(args) -> int:
         raise CliError("--at must be a simulated time ≥ 0 s")
     link = _connect(args)
     try:
-        ack = link.command(SIM_CMD_ROTOR_EFFECTIVENESS, args.rotor, mu, args.at or 0.0, timeout_s=3.0)
+        ack = _command(link, SIM_CMD_ROTOR_EFFECTIVENESS, args.rotor, mu, args.at or 0.0)
     finally:
         link.close()
     if ack.result != mavlink.MAV_RESULT_ACCEPTED:
@@ -326,6 +333,21 @@ def _trajectory_from_args(args):
     return make_trajectory(args.trajectory)
 
 
+# Commands are re-sent every half second, ten times (MAVSDK re-sends after 0.5 s too): on a link
+# that loses 30 % of the datagrams each way a try fails with probability 1 − 0.7² ≈ 0.51, ten
+# in a row with 0.1 %. A re-send is marked as one (confirmation > 0), so the FC does not execute
+# a command twice whose ACK was lost (docs/security.md, "Lossy links").
+COMMAND_TIMEOUT_S = 5.0
+COMMAND_TRIES = 10
+# Setpoints streamed before Offboard is asked for (PX4 refuses Offboard without a stream).
+OFFBOARD_PRESTREAM_S = 0.5
+
+
+def _command(link, command: int, *params: float, while_waiting=None):
+    return link.command(command, *params, timeout_s=COMMAND_TIMEOUT_S, retries=COMMAND_TRIES,
+                        while_waiting=while_waiting)
+
+
 def _fly(args) -> int:
     from ground.session import setpoint_message
     from sitl_common.mavlink_io import mavlink
@@ -336,32 +358,42 @@ def _fly(args) -> int:
         raise CliError("--rate must be between 1 and 500 setpoints per second")
     link = _connect(args)
     try:
-        link.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 1e6 / args.rate)
+        _command(link, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 1e6 / args.rate)
         state = link.wait_for("EXTENDED_SYS_STATE", 5.0, keep=True)
         if state.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND:
             print(f"taking off to {args.takeoff_alt:g} m")
-            _check(link.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan), "takeoff")
-            _check(link.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), "arming")
+            _check(_command(link, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan), "takeoff")
+            _check(_command(link, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), "arming")
             _wait_height(link, args.takeoff_alt * 0.8, 60.0)
         else:
-            _check(link.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196), "arming")
-        # PX4 needs setpoints streaming before Offboard is accepted.
-        t0 = link.fc_time_us / 1e6
-        link.send(setpoint_message(0.0, trajectory.sample(0.0)))
-        link.poll(0.1)
-        _check(link.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0), "offboard")
+            _check(_command(link, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196), "arming")
+        # The setpoint stream, from tau = 0 (the trajectory's start) until Offboard is on: PX4
+        # needs setpoints streaming before Offboard is accepted, and they must not pause while
+        # the mode command is re-sent.
+        period = 1.0 / args.rate
+        started = {"t0": None, "next": 0.0}
+
+        def stream() -> None:
+            now = time.monotonic()
+            if now >= started["next"]:
+                started["next"] = now + period
+                tau = 0.0 if started["t0"] is None else max(0.0, link.fc_time_us / 1e6 - started["t0"])
+                link.send(setpoint_message(link.fc_time_us / 1e6, trajectory.sample(tau)))
+
+        prestream_end = time.monotonic() + OFFBOARD_PRESTREAM_S
+        while time.monotonic() < prestream_end:
+            stream()
+            link.poll(0.01)
+        _check(_command(link, mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0, while_waiting=stream), "offboard")
+        t0 = started["t0"] = link.fc_time_us / 1e6
         print(f"offboard: flying {args.trajectory} for {duration:g} s")
-        next_send = 0.0
         last_print = -1.0
         while True:
-            link.poll(0.02)
+            link.poll(0.01)
             tau = link.fc_time_us / 1e6 - t0
             if tau >= duration:
                 break
-            if tau >= next_send:
-                sample = trajectory.sample(tau)
-                link.send(setpoint_message(link.fc_time_us / 1e6, sample))
-                next_send = tau + 1.0 / args.rate
+            stream()
             if tau - last_print >= 1.0:
                 last_print = tau
                 pos = link.latest("LOCAL_POSITION_NED")
@@ -370,11 +402,26 @@ def _fly(args) -> int:
                     print(f"t = {link.fc_time_us / 1e6:7.2f} s  |e_p| = {err:6.3f} m", flush=True)
         mode = (mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) if args.land else (
             mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 3)
-        _check(link.command(*mode), "land" if args.land else "hold")
-        print("done: " + ("landing" if args.land else "holding"))
+        # (streamed until the FC has taken the new mode: a pause first would be an offboard loss)
+        _check(_command(link, *mode, while_waiting=stream), "land" if args.land else "hold")
+        if args.land:
+            print("landing")
+            _wait_disarmed(link, 120.0)
+            print("done: landed and disarmed")
+        else:
+            print("done: holding")
         return 0
     finally:
         link.close()
+
+
+def _wait_disarmed(link, timeout_s: float) -> None:
+    """Until a heartbeat says disarmed (the FC's auto-disarm after landing, COM_DISARM_LAND)."""
+    from sitl_common.mavlink_io import mavlink
+    from sitl_common.sim_protocol import FC_COMPONENT_ID
+
+    link.wait_for("HEARTBEAT", timeout_s, lambda m: not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
+                  since=link.mark(), component=FC_COMPONENT_ID, what="a disarmed heartbeat after landing")
 
 
 def _check(ack, what: str) -> None:

@@ -468,21 +468,26 @@ class GroundLink(MessageHistory):
                                                         mavlink.MAV_STATE_ACTIVE, 3))
 
     def command(self, command: int, *params: float, component: int = FC_COMPONENT_ID, timeout_s: float = 2.0,
-                retries: int = 3):
+                retries: int = 3, while_waiting: Callable[[], None] | None = None):
         """COMMAND_LONG and its COMMAND_ACK, from whichever component answers (the FC routes the
-        plant's), re-sent like MAVSDK's: `retries` tries spread over timeout_s. An ACK to an
-        earlier try counts."""
+        plant's), re-sent like MAVSDK's: `retries` tries spread over timeout_s, each re-send with
+        the next `confirmation` (MAVLink's mark of a retransmission: the FC answers it without
+        executing the command twice). An ACK to an earlier try counts. `while_waiting` is called
+        every 20 ms while the ACK is awaited (a setpoint stream that must not pause)."""
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
-        msg = mavlink.MAVLink_command_long_message(SYSTEM_ID, component, command, 0, *p)
         tries = max(1, retries)
         cursor = self.mark()
-        for _ in range(tries):
-            self.send(msg)
-            try:
-                return self.wait_for("COMMAND_ACK", timeout_s / tries, lambda a: a.command == command, since=cursor,
-                                     what=f"COMMAND_ACK for command {command}")
-            except LinkTimeout:
-                continue
+        for attempt in range(tries):
+            self.send(mavlink.MAVLink_command_long_message(SYSTEM_ID, component, command, min(attempt, 255), *p))
+            deadline = time.monotonic() + timeout_s / tries
+            while (remaining := deadline - time.monotonic()) > 0.0:
+                try:
+                    return self.wait_for("COMMAND_ACK", remaining if while_waiting is None else min(remaining, 0.02),
+                                         lambda a: a.command == command, since=cursor,
+                                         what=f"COMMAND_ACK for command {command}")
+                except LinkTimeout:
+                    if while_waiting is not None:
+                        while_waiting()
         raise LinkTimeout(f"no COMMAND_ACK for command {command} after {tries} tries in {timeout_s:g} s{self._context()}")
 
     # ------------------------------------------------------------------ parameters

@@ -10,6 +10,7 @@ reported at most once per `peer.report_period_s`, until the peer has been silent
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import selectors
 import sys
@@ -341,5 +342,8 @@ class PlantProcess:
             s = self.strangers
             self.log.mcap.metadata("strangers", {"datagrams": s.datagrams, "unread": s.unread, "requests": s.requests,
                                                   "denied": s.denied, "notices_suppressed": self._notices.suppressed_total})
+            c = self.counters
+            self.log.mcap.metadata("clock", {"resends": str(c.resends), "overruns": str(c.overruns),
+                                             "pacing": json.dumps(c.pacing.summary())})
             self.log.close()
         self.endpoint.close()

@@ -62,6 +62,7 @@ from fc.vehicle.telemetry import (
     NORMAL_PROFILE,
     EstimateStreams,
     ONBOARD_PROFILE,
+    SUPPORTED_MESSAGES,
     TELEMETRY_COMMANDS,
     GlobalOrigin,
     GpsReport,
@@ -174,6 +175,8 @@ class Vehicle:
         # Asked before every arming: a reason to refuse it (the FC's controller self-check), or None.
         self.arm_check: Callable[[], str | None] | None = None
         self.crashed = False
+        # No plant datagram for a while (fc/app.py): reported in the heartbeat, arming refused.
+        self.simulator_lost = False
         self._events: list[VehicleEvent] = []
         self._origin: GlobalOrigin | None = None
         self._home: HomePosition | None = None
@@ -385,7 +388,22 @@ class Vehicle:
         s, c = self.status, self.commander
         s.armed, s.mode, s.failsafe, s.crashed = c.armed, c.mode, c.failsafe_active, self.crashed
         s.booting = self.estimator.estimate.last_imu_us < 0
-        return [heartbeat(s)]
+        hb = heartbeat(s)
+        if self.simulator_lost:
+            # No sensor data at all: EMERGENCY armed (nothing flies the vehicle: it is going
+            # down), CRITICAL disarmed (fc/app.py, docs/security.md "Killed processes").
+            hb.system_status = mavlink.MAV_STATE_EMERGENCY if c.armed else mavlink.MAV_STATE_CRITICAL
+        return [hb]
+
+    def restart_telemetry_clock(self) -> None:
+        """FC time begins again (a new simulator session, fc/app.py): every stream the links
+        have is due at once, its interval kept. (HEARTBEAT's own schedule cannot be set; the
+        wall-clock heartbeat covers it until FC time has passed its old deadline.)"""
+        for scheduler in self.schedulers.values():
+            for msg_id in SUPPORTED_MESSAGES:
+                interval = scheduler.interval_us(msg_id)
+                if interval is not None and msg_id != mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+                    scheduler.set_message_interval(msg_id, interval, 0)
 
     # ------------------------------------------------------------------ incoming
     def ack(self, msg, result: int, result_param2: int = 0):
@@ -533,7 +551,10 @@ class Vehicle:
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             force = p[1] == FORCE_MAGIC
             refusal = self.arm_check() if p[0] == 1 and self.arm_check is not None else None
-            if refusal is not None:  # the controller's self-check (fc/controllers/guard.py); force cannot skip it
+            if p[0] == 1 and self.simulator_lost:
+                # The FC's clock (the plant's) stands still, so the estimate would look fresh.
+                ok, reason = False, "Arming denied: no sensor data (simulator lost)"
+            elif refusal is not None:  # the controller's self-check (fc/controllers/guard.py); force cannot skip it
                 ok, reason = False, refusal
             elif p[0] == 1:
                 ok, reason = self.commander.arm(now_us, est, force)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import gc
 import selectors
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 from plant_sitl.config import ClockConfig
@@ -28,12 +28,66 @@ class PeerTimeout(Exception):
     """Lockstep: the FC did not answer within peer_timeout_s."""
 
 
+# Realtime: sleep until this long before each tick, then busy-poll to it. The scheduler wakes a
+# sleeper tens to hundreds of µs late on a VM (more on a loaded one); the spin absorbs that, at
+# the price of ~15 % of a core (docs/benchmarks.md, "Long flight").
+REALTIME_SPIN_S = 0.0003
+# Histogram of the realtime period error |Δt − T| between consecutive sensor sends (`PacingStats`):
+# bins of 0.1 ms up to 10 ms, the last bin everything beyond.
+PACING_BIN_S = 0.0001
+PACING_BINS = 101
+
+
+@dataclass
+class PacingStats:
+    """Realtime: how regular the plant's sensor sends are. Each step's send instant is compared
+    with the previous one's: error = (interval − period), binned by |error| (PACING_BIN_S), with
+    the largest error and the longest interval. A peer sees these intervals plus its own
+    wake-up; the plant's log keeps them (metadata "clock")."""
+
+    histogram: list[int] = field(default_factory=lambda: [0] * PACING_BINS)
+    intervals: int = 0
+    max_error_s: float = 0.0
+    max_interval_s: float = 0.0
+    sum_error_s: float = 0.0
+
+    def add(self, interval_s: float, period_s: float) -> None:
+        error = abs(interval_s - period_s)
+        self.histogram[min(int(error / PACING_BIN_S), PACING_BINS - 1)] += 1
+        self.intervals += 1
+        self.sum_error_s += error
+        if error > self.max_error_s:
+            self.max_error_s = error
+        if interval_s > self.max_interval_s:
+            self.max_interval_s = interval_s
+
+    def quantile_s(self, q: float) -> float:
+        """The upper edge of the bin holding quantile `q` of |error| (a bound, 0.1 ms resolution)."""
+        if not self.intervals:
+            return 0.0
+        need = q * self.intervals
+        seen = 0
+        for i, n in enumerate(self.histogram):
+            seen += n
+            if seen >= need:
+                return (i + 1) * PACING_BIN_S
+        return PACING_BINS * PACING_BIN_S
+
+    def summary(self) -> dict:
+        return {"intervals": self.intervals, "p50_ms": self.quantile_s(0.5) * 1e3, "p99_ms": self.quantile_s(0.99) * 1e3,
+                "p999_ms": self.quantile_s(0.999) * 1e3, "max_error_ms": self.max_error_s * 1e3,
+                "mean_error_ms": self.sum_error_s / max(1, self.intervals) * 1e3,
+                "max_interval_ms": self.max_interval_s * 1e3, "bin_ms": PACING_BIN_S * 1e3,
+                "histogram": self.histogram}
+
+
 @dataclass
 class ClockCounters:
     """What the clock counts about the link (the plant process reports them)."""
 
     resends: int = 0  # lockstep: sensor datagrams sent again after resend_after_s without an answer
     overruns: int = 0  # realtime: ticks more than 0.1 s late (the backlog was dropped)
+    pacing: PacingStats = field(default_factory=PacingStats)  # realtime
 
 
 class SteppedPlant(Protocol):
@@ -124,32 +178,52 @@ def run_lockstep(proc: SteppedPlant, clock: ClockConfig, end_step: int | None, c
 
 
 def run_realtime(proc: SteppedPlant, clock: ClockConfig, end_step: int | None, counters: ClockCounters) -> None:
-    selector = selectors.DefaultSelector()
+    # select(2) takes a timeout in microseconds; epoll's and poll's (the default selectors) are
+    # whole milliseconds, rounded up, which made a tick up to 1 ms late (measured: |period
+    # error| p50 0.51 ms). It sleeps until `realtime_spin_s` before the tick, then the loop
+    # busy-polls to it: the scheduler's wake-up latency is absorbed by the spin.
+    selector = selectors.SelectSelector()
     selector.register(proc.fileno(), selectors.EVENT_READ)
     wall_period = proc.period_s / clock.speed_factor
-    next_tick = time.monotonic()
+    spin_s = REALTIME_SPIN_S
+    pacing = counters.pacing
+    monotonic = time.monotonic
+    next_tick = monotonic()
+    last_sent = None
     last_command_step = None
+    last_command_us = -1  # time_usec of the newest command applied
     hold_steps = max(1, round(clock.command_hold_s / proc.period_s))
+    gc.freeze()  # (as in lockstep: the collector's full passes stay off what start-up allocated)
     while end_step is None or proc.step_index < end_step:
         if proc.peer is not None:
             proc.send_to_peer(proc.sensor_datagram())
+            sent = monotonic()
+            if last_sent is not None:
+                pacing.add(sent - last_sent, wall_period)
+            last_sent = sent
         proc.after_send()
         next_tick += wall_period
         latest = None
         while True:
-            remaining = next_tick - time.monotonic()
+            remaining = next_tick - monotonic()
             for command in proc.drain():
-                latest = command
+                # The newest answer wins; one older than the one applied last (a datagram the
+                # network reordered) is stale and dropped.
+                if command.time_usec >= last_command_us and (latest is None or command.time_usec >= latest.time_usec):
+                    latest = command
             if remaining <= 0:
                 break
-            selector.select(timeout=remaining)
-        now = time.monotonic()
+            if remaining > spin_s:
+                selector.select(timeout=remaining - spin_s)
+        now = monotonic()
         if now - next_tick > 0.1:
             counters.overruns += 1
             next_tick = now  # fell behind: do not burst to catch up
+            last_sent = None  # (the stall is an overrun, counted as such, not a period)
         if latest is not None:
             proc.apply_actuators(latest)
             last_command_step = proc.step_index
+            last_command_us = latest.time_usec
         elif last_command_step is not None and proc.step_index - last_command_step > hold_steps and proc.armed:
             proc.stop_rotors()
             proc.notify("warning", f"no actuator command for {clock.command_hold_s} s: rotors stopped")
