@@ -41,3 +41,16 @@ def summary(values_us: list[float]) -> dict[str, float]:
         "median": statistics.median(values_us),
         "max": max(values_us),
     }
+
+
+def hover_excursion_m(plant_log, start_ms: float, end_ms: float) -> float:
+    """The largest distance [m] of the plant's position over [start_ms, end_ms] of simulated
+    time from where it hovered in the half second before (`plant_log`: a LogFile of plant.mcap)."""
+    import numpy as np
+
+    state = plant_log.table("/plant/state")
+    t_ms = state.t_ns / 1e6
+    position = state["position_ned_m"]
+    before = position[(t_ms >= start_ms - 500) & (t_ms < start_ms)].mean(axis=0)
+    window = (t_ms >= start_ms) & (t_ms <= end_ms)
+    return float(np.linalg.norm(position[window] - before, axis=1).max())

@@ -31,7 +31,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench._common import REPO, machine  # noqa: E402
+from bench._common import REPO, hover_excursion_m, machine  # noqa: E402
 
 CASES = ("none", "gcs", "api", "plant", "all")
 HOLD = 50593792  # PX4 AUTO / LOITER
@@ -124,11 +124,7 @@ def fly(case: str, frames: int, seed: int, tmp: Path) -> dict:
         g.close()
     fc_log, plant_log = LogFile(run / "fc.mcap"), LogFile(run / "plant.mcap")
     state = plant_log.table("/plant/state")
-    t_ms = state.t_ns / 1e6
-    position = state["position_ned_m"]
-    before = position[(t_ms >= start_ms - 500) & (t_ms < start_ms)].mean(axis=0)
-    window = (t_ms >= start_ms) & (t_ms <= end_ms + 1000)
-    out["moved_m"] = float(np.linalg.norm(position[window] - before, axis=1).max())
+    out["moved_m"] = hover_excursion_m(plant_log, start_ms, end_ms + 1000)
     out["rotors_stopped"] = sum("rotors stopped" in m["message"] for _, m in plant_log.topic_messages("/plant/log"))
     out["mu_all_1"] = bool(np.all(state["effectiveness"] == 1.0))
     out["plant_events"] = plant_log.count("/plant/events")
