@@ -59,7 +59,7 @@ def _slope_mb_per_min(samples: list[tuple[float, float]]) -> float:
 
 def fly(minutes: float, sample_s: float, traced: bool, run: Path) -> dict:
     from ground.link import GroundLink
-    from ground.processes import Managed, wait_for_file
+    from ground.processes import Managed
     from sitl_common.mavlink_io import mavlink
     from sitl_common.mcap_log import LogFile
 
@@ -72,11 +72,11 @@ def fly(minutes: float, sample_s: float, traced: bool, run: Path) -> dict:
     fc = None
     out: dict = {"minutes": minutes, "tracemalloc": traced, "load_start": os.getloadavg()}
     try:
-        plant_port = int(wait_for_file(run / "plant.port", plant.proc, 300.0))
+        plant_port = int(plant.ready(run / "plant.port", 600.0))
         fc = Managed("fc", wrap("fc", ["fc", "--plant", f"127.0.0.1:{plant_port}", "--gcs-port", str(g.port),
                                        "--gcs-local-port", "0", "--api-local-port", "0", "--api-port", "0",
                                        "--ports-file", str(run / "fc.ports"), "--log-dir", str(run), "--quiet"]), run)
-        wait_for_file(run / "fc.ports", fc.proc, 300.0)
+        fc.ready(run / "fc.ports", 600.0)
         g.connect(120.0)
         g.wait_for("ATTITUDE", 120.0)
         for msg_id in (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE):
