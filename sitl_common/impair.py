@@ -229,7 +229,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, help="stop after this many seconds (default: at SIGTERM/SIGINT)")
     defaults = {"loss": 0.0, "duplicate": 0.0, "reorder": 0.0, "delay_ms": 0.0, "jitter_ms": 0.0, "reorder_gap_ms": 5.0}
     helps = {"loss": "probability a datagram is dropped", "duplicate": "probability a datagram is delivered twice",
-             "reorder": f"probability a datagram is held back (--reorder-gap-ms) so later ones overtake it",
+             "reorder": "probability a datagram is held back (--reorder-gap-ms) so later ones overtake it",
              "delay_ms": "fixed one-way delay [ms]", "jitter_ms": "plus a uniform random delay in [0, J] ms",
              "reorder_gap_ms": "how much longer a reordered datagram is held [ms]"}
     for name, default in defaults.items():

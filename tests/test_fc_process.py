@@ -15,13 +15,9 @@ tests share one FC on the ground (`ground`) and leave it as they found it.
 
 from __future__ import annotations
 
-import fcntl
 import math
-import os
-import pickle
 import random
 import signal
-import traceback
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -46,6 +42,7 @@ from sitl_common.sim_protocol import (
 )
 from tests.support.fc_peer import SetpointStream
 from tests.support.logs import finished_topic
+from tests.support.once import once_per_run
 from tests.support.processes import IN_AIR_2M, Stack
 
 # PX4 custom_mode = main << 16 | sub << 24 (px4_custom_mode.h; docs/connecting.md, "Vehicle identity
@@ -98,33 +95,6 @@ class Flight:
         lo = self.marks[start]
         hi = self.marks[end] if end else None
         return [m for m in self.rec.messages("LOCAL_POSITION_NED", lo) if hi is None or m.peer_index < hi]
-
-
-class FlightFailed(Exception):
-    pass
-
-
-def once_per_run(name: str, tmp_path_factory, fly) -> Flight:
-    """Run `fly(tmp) -> Flight` once per test run, even with pytest-xdist: the first worker to
-    get here flies, the other waits on a lock and reads the pickled result (a flight costs a
-    core for several seconds; two at once would also slow each other down). A failed flight is
-    recorded as such and fails the tests of both workers."""
-    root = tmp_path_factory.getbasetemp()
-    if os.environ.get("PYTEST_XDIST_WORKER"):
-        root = root.parent  # shared by the workers of this run
-    result = root / f"{name}.flight.pickle"
-    with open(root / f"{name}.flight.lock", "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if not result.exists():
-            try:
-                outcome = fly(root / f"{name}-flight")
-            except Exception:  # noqa: BLE001 - reported to every test that needs the flight
-                outcome = FlightFailed(traceback.format_exc())
-            result.write_bytes(pickle.dumps(outcome))
-        outcome = pickle.loads(result.read_bytes())
-    if isinstance(outcome, FlightFailed):
-        raise outcome
-    return outcome
 
 
 COM_DISARM_LAND_S = 1.5  # set through PARAM_SET before the flight (PX4 default 2 s)

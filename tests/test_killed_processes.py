@@ -31,6 +31,7 @@ from sitl_common.mavlink_io import mavlink
 from sitl_common.mcap_log import LogFile
 from sitl_common.sim_protocol import FC_COMPONENT_ID, SIM_CMD_RESET
 from tests.support.fc_peer import GcsPeer
+from tests.support.once import once_per_run
 from tests.support.processes import FcProcess, PlantProcess
 
 # One realtime stack serves the module (a minute of flights, more on a loaded machine).
@@ -67,7 +68,11 @@ def last_step_ms(path, topic: str) -> float:
 
 @pytest.fixture(scope="module")
 def plant_killed(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("plant-killed")
+    seen = once_per_run("plant-killed", tmp_path_factory, kill_the_plant)
+    return {**seen, "fc_log": LogFile(seen["fc_log"]), "plant2_log": LogFile(seen["plant2_log"])}
+
+
+def kill_the_plant(tmp) -> dict:
     port_file = tmp / "plant.port"
     seen: dict = {}
     plant = PlantProcess(tmp / "plant1", *REALTIME, port_file=port_file)
@@ -112,8 +117,7 @@ def plant_killed(tmp_path_factory):
             restarted.terminate()
         plant.terminate()
         g.close()
-    seen["fc_log"] = LogFile(fc.log_path)
-    seen["plant2_log"] = LogFile(restarted.log_path)
+    seen["fc_log"], seen["plant2_log"] = fc.log_path, restarted.log_path
     return seen
 
 
@@ -163,7 +167,11 @@ def test_fc_log_has_both_sessions(plant_killed):
 
 @pytest.fixture(scope="module")
 def fc_killed(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("fc-killed")
+    seen = once_per_run("fc-killed", tmp_path_factory, kill_the_fc)
+    return {**seen, "plant_log": LogFile(seen["plant_log"])}
+
+
+def kill_the_fc(tmp) -> dict:
     seen: dict = {}
     plant = PlantProcess(tmp / "plant", *REALTIME)
     g1, g2 = GcsPeer(), GcsPeer()
@@ -195,7 +203,7 @@ def fc_killed(tmp_path_factory):
         seen["plant_exit"] = plant.terminate(signal.SIGTERM)
         g1.close()
         g2.close()
-    seen["plant_log"] = LogFile(plant.log_path)
+    seen["plant_log"] = plant.log_path
     return seen
 
 

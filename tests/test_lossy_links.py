@@ -35,6 +35,7 @@ from sitl_common.mavlink_io import mavlink
 from sitl_common.mcap_log import LogFile
 from sitl_common.sim_protocol import FC_COMPONENT_ID
 from tests.support.fc_peer import GcsPeer, SetpointStream
+from tests.support.once import once_per_run
 from tests.support.processes import REPO, FcProcess, ImpairProcess, PlantProcess
 
 # One realtime stack serves the module (a minute of flights, more on a loaded machine).
@@ -57,7 +58,12 @@ def armed(hb) -> bool:
 
 @pytest.fixture(scope="module")
 def lossy_stack(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("lossy")
+    seen = once_per_run("lossy", tmp_path_factory, fly_lossy)
+    return {**seen, "fc_log": LogFile(seen["fc_log"]), "plant_log": LogFile(seen["plant_log"])}
+
+
+def fly_lossy(tmp) -> dict:
+    """The stack of the module docstring, its three flights; what was seen, the log paths."""
     seen: dict = {}
     plant = PlantProcess(tmp / "plant", "--mode", "realtime")
     plant_proxy = ImpairProcess(tmp / "impair-plant", "--to", f"127.0.0.1:{plant.port}", "--loss", str(PLANT_LOSS),
@@ -120,7 +126,7 @@ def lossy_stack(tmp_path_factory):
         seen["plant_exit"] = plant.terminate(signal.SIGTERM)
         seen["plant_proxy"], seen["gcs_proxy"] = plant_proxy.stats(), gcs_proxy.stats()
         observer.close()
-    seen["fc_log"], seen["plant_log"] = LogFile(fc.log_path), LogFile(plant.log_path)
+    seen["fc_log"], seen["plant_log"] = fc.log_path, plant.log_path
     return seen
 
 
