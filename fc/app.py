@@ -480,12 +480,14 @@ class FlightController:
 
     def _plant_went_silent(self, now: float) -> None:
         """No datagram from the plant for PLANT_SILENCE_S of wall time (it was killed, or is
-        stopped): said at once (STATUSTEXT, a heartbeat in MAV_STATE_EMERGENCY armed or CRITICAL),
+        stopped): said at once (a warning STATUSTEXT, a heartbeat in MAV_STATE_EMERGENCY armed or CRITICAL),
         the log flushed; the FC keeps serving its ground links and waits for the plant."""
         self._plant_lost = True
         self.vehicle.simulator_lost = True
-        self.notify("critical", f"simulator lost: no data from the plant for {now - self._plant_heard_s:.1f} s "
-                                f"(at t = {self.time_us / 1e6:.3f} s); waiting for it")
+        # (a warning, not critical: a plant that ended its run before the FC is stopped is the
+        # same silence, and the vehicle's own failsafes are what critical texts are for)
+        self.notify("warning", f"simulator lost: no data from the plant for {now - self._plant_heard_s:.1f} s "
+                               f"(at t = {self.time_us / 1e6:.3f} s); waiting for it", reason="simulator lost")
         self._send_all(self.vehicle.heartbeat_messages())
         if self.log is not None:
             self.log.mcap.flush()
