@@ -907,7 +907,7 @@ class FlightController:
             return
         once = kind in ("COMMAND_LONG", "COMMAND_INT") and msg.command not in _QUERY_COMMANDS
         if once and (repeated := self._repeated_command(link_name, sender, msg)) is not None:
-            port.send(repeated, sender)  # a retransmission: the same answer, nothing done again
+            port.send(self._limit_texts(repeated), sender)  # a retransmission: the same answer, nothing done again
             return
         replies = self.vehicle.handle(msg, self.time_us, link_name, sender)
         if replies:
