@@ -38,8 +38,6 @@ def _parser() -> argparse.ArgumentParser:
                                          "points) to a running flight controller and fly it")
     _link_args(mis)
     mis.add_argument("plan", type=Path, help="the .plan file")
-    mis.add_argument("--fc", metavar="HOST:PORT", help="speak first to the FC at this address (its GCS or API link "
-                                                       "port, as MAVSDK's udpout:// does) instead of waiting for it")
     mis.add_argument("--upload-only", action="store_true", help="upload and stop (do not arm or start)")
     mis.add_argument("--max-home-offset", type=float, default=100.0, metavar="M",
                      help="refuse a plan whose planned home is farther than this from the vehicle's (m; 0: no check; "
@@ -138,7 +136,8 @@ def _batch_args(p: argparse.ArgumentParser) -> None:
 
 
 def _link_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--listen-port", type=int, default=14550, help="UDP port the FC sends to (its GCS link; default %(default)s)")
+    p.add_argument("--listen-port", type=int, help="UDP port the FC sends to (its GCS link; default 14550, or any "
+                                                   "free port with --fc)")
     p.add_argument("--fc", metavar="HOST:PORT",
                    help="the FC's GCS port, spoken to first (as QGC's manual UDP link does); default: wait until the "
                         "FC sends to --listen-port")
@@ -197,9 +196,10 @@ def _connect(args):
     except ValueError as exc:
         raise CliError(f"--fc: {exc}")
     try:
-        link = GroundLink(listen_port=args.listen_port, fc_address=fc_address, signing_key=key)
+        listen_port = args.listen_port if args.listen_port is not None else (0 if fc_address else 14550)
+        link = GroundLink(listen_port=listen_port, fc_address=fc_address, signing_key=key)
     except OSError as exc:
-        raise CliError(f"cannot listen on UDP {args.listen_port}: {exc.strerror} (is a ground station already using it?)")
+        raise CliError(f"cannot listen on UDP {listen_port}: {exc.strerror} (is a ground station already using it?)")
     try:
         link.connect(args.timeout)
     except LinkTimeout:
@@ -214,7 +214,6 @@ def _mission(args) -> int:
     """Check the plan (before anything is sent), connect, check it against the vehicle, upload
     fence, rally points and mission, then arm and fly it in Mission mode until it has ended
     (landed and disarmed, or holding after its last item)."""
-    from ground.link import GroundLink, LinkTimeout
     from ground.plan import PlanError, check_against_vehicle, load_plan, upload
     from fc.vehicle import mission_items as mi
     from sitl_common.mavlink_io import mavlink
@@ -225,20 +224,7 @@ def _mission(args) -> int:
         raise CliError(f"plan refused, nothing uploaded: {exc}") from None
     print(f"{args.plan}: {len(plan.mission)} mission items, {len(plan.fence)} fence items, "
           f"{len(plan.rally)} rally points")
-    if args.fc:
-        host, _, port = args.fc.rpartition(":")
-        try:
-            link = GroundLink(listen_port=0, fc_address=(host or "127.0.0.1", int(port)))
-        except ValueError:
-            raise CliError(f"--fc must be HOST:PORT, got {args.fc!r}") from None
-        try:
-            link.poll(0.0)  # (our first heartbeat: the FC answers whoever speaks to it)
-            link.connect(args.timeout)
-        except LinkTimeout:
-            link.close()
-            raise TimeoutError(f"no flight controller answered at {args.fc} within {args.timeout:g} s") from None
-    else:
-        link = _connect(args)
+    link = _connect(args)
     try:
         home = link.wait_for("HOME_POSITION", args.timeout, keep=True,
                              what="HOME_POSITION (the vehicle needs a global position)")
