@@ -10,9 +10,11 @@ datagrams through `handle_gcs_datagram`), timed apart and reported per step.
 
 Paths, interleaved repeat by repeat so all see the same machine load: the FC's compiled steady
 step (fc/fast_step.py, the default) and the library path (`--no-fast-step`), for INTSMC and
-NTSMC. The flight is the paper's spiral from a 3.5 m initial error, as in Scenario 1.
+NTSMC (and with `--baselines` INDI and the PX4 cascade, whose library path is their Python
+class's step: fc/controllers/compiled.py). The flight is the paper's spiral from a 3.5 m
+initial error, as in Scenario 1; both paths of each controller must end in the same state.
 
-    python bench/fc_step.py [--steps 3000] [--repeats 5] [--no-log] [--json]
+    python bench/fc_step.py [--steps 3000] [--repeats 5] [--no-log] [--json] [--baselines]
     python bench/fc_step.py --laws     # INTSMC vs NTSMC: the cascade step alone, tight loop
 """
 
@@ -36,10 +38,11 @@ PATHS = ("compiled", "library")
 BASELINES = ("indi", "pid")
 
 
-class _Rig:
+class Rig:
     """One FC and the plant it flies, in this process, stepped one datagram at a time."""
 
     def __init__(self, controller: str, compiled: bool, log_dir: Path | None) -> None:
+        """`compiled`: the FC's compiled steady step on (else every step through Python)."""
         import numpy as np
 
         from fc.app import FcConfig, FlightController
@@ -119,13 +122,13 @@ class _Rig:
 
 
 def run(steps: int = 3000, repeats: int = 5, log: bool = True, warmup: int = 500, baselines: bool = False) -> dict:
-    """`baselines`: also the INDI and PX4-cascade baselines, which only have the library path
-    (plain Python behind the guard, docs/controllers.md), side by side in the same run."""
-    variants = [(c, p) for c in CONTROLLERS for p in PATHS] + ([(c, "library") for c in BASELINES] if baselines else [])
+    """`baselines`: also the INDI and PX4-cascade baselines, both paths, side by side in the same run."""
+    controllers = CONTROLLERS + (BASELINES if baselines else ())
+    variants = [(c, p) for c in controllers for p in PATHS]
     per: dict[str, list[float]] = {f"{c} {p}": [] for c, p in variants}
     setpoints: dict[str, float] = {}
     with tempfile.TemporaryDirectory(prefix="bench-fc-step-") as tmp:
-        rigs = {f"{c} {p}": _Rig(c, p == "compiled", Path(tmp) if log else None) for c, p in variants}
+        rigs = {f"{c} {p}": Rig(c, p == "compiled", Path(tmp) if log else None) for c, p in variants}
         try:
             for rig in rigs.values():
                 rig.fly(warmup)
@@ -138,7 +141,7 @@ def run(steps: int = 3000, repeats: int = 5, log: bool = True, warmup: int = 500
                 setpoints[key] = rig.setpoint_s / (steps * repeats) * 1e6
         finally:
             ends = {key: rig.close() for key, rig in rigs.items()}
-    for c in CONTROLLERS:
+    for c in controllers:
         if ends[f"{c} compiled"] != ends[f"{c} library"]:
             raise RuntimeError(f"{c}: the two paths flew differently: {ends}")
         if ends[f"{c} compiled"][0]:
@@ -148,7 +151,9 @@ def run(steps: int = 3000, repeats: int = 5, log: bool = True, warmup: int = 500
         "us_per_step": {key: summary(values) for key, values in per.items()},
         "setpoint_intake_us_per_step": setpoints,
         "library_over_compiled": {c: summary([b / a for a, b in zip(per[f"{c} compiled"], per[f"{c} library"])])
-                                  for c in CONTROLLERS},
+                                  for c in controllers},
+        "over_intsmc_compiled": {key: summary([b / a for a, b in zip(per["intsmc compiled"], values)])
+                                 for key, values in per.items()},
     }
 
 
@@ -195,7 +200,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--no-log", action="store_true")
     parser.add_argument("--laws", action="store_true", help="only compare the INTSMC and NTSMC cascade steps")
     parser.add_argument("--json", action="store_true", help="print the raw result as JSON")
-    parser.add_argument("--baselines", action="store_true", help="also the INDI and PX4-cascade baselines (library path)")
+    parser.add_argument("--baselines", action="store_true", help="also the INDI and PX4-cascade baselines (both paths)")
     args = parser.parse_args(argv)
     if args.laws:
         return {"machine": machine(), "laws": laws()}
@@ -209,6 +214,8 @@ def main(argv: list[str] | None = None) -> dict:
               f"(+ setpoint intake {result['setpoint_intake_us_per_step'][key]:.1f})")
     for c, ratio in result["library_over_compiled"].items():
         print(f"  {c}: library / compiled {ratio['median']:.2f}×")
+    for key, ratio in result["over_intsmc_compiled"].items():
+        print(f"  {key:16s} / intsmc compiled {ratio['median']:.2f}×")
     return result
 
 

@@ -100,7 +100,8 @@ def _command_values(msg) -> tuple:
 def warm_up(config: FcConfig) -> None:
     """Load every per-step kernel (numba cache, or compile after a change) before the first
     step, explicitly, once per process: the frame codecs, the estimator, the reference
-    generators, both laws and both allocations of the cascade, the log records."""
+    generators, both laws and both allocations of the cascade, the baselines, the log records."""
+    from fc.controllers import compiled
     from fc.estimation import estimator
     from fc.links import plant_link
     from fc.quadrotor import cascade
@@ -111,6 +112,7 @@ def warm_up(config: FcConfig) -> None:
     reference.warm_up()
     offboard_follow.warm_up()
     cascade.warm_up(config.airframe, config.control_period_s)
+    compiled.warm_up(config.airframe, config.control_period_s)
     SIGNALS.pack(np.zeros(SIGNALS.slots))
 
 
@@ -199,6 +201,7 @@ class FlightController:
             self.ports[link_config.name] = MavlinkPort(Link(link_config), SYSTEM_ID, FC_COMPONENT_ID)
         self.param_protocols = {name: ParamProtocol(self.params, port.codec) for name, port in self.ports.items()}
         self.guard: GuardedController | None = None
+        self.compiled_law = None  # the compiled law that flies when no guard does (`_build_cascade`)
         self._controller_channel: tuple[int, object] | None = None
         # One key and one set of streams for all ground links (a frame replayed from one link
         # onto another is refused too); link ids 0, 1 in the signatures we send.
@@ -286,18 +289,25 @@ class FlightController:
 
     # ------------------------------------------------------------------ setup
     def _build_cascade(self) -> Cascade:
-        """The paper's cascade the parameters describe, and the controller that flies: the cascade
-        itself for FC_CONTROLLER 0/1 (compiled, fast path), else the chosen controller inside its
-        guard, with this cascade (then INTSMC) as its fallback (fc/controllers/guard.py)."""
+        """The paper's cascade the parameters describe, and the controller that flies
+        (`self.compiled_law`, or `self.guard`): the cascade itself for FC_CONTROLLER 0/1, a baseline's
+        compiled step for 2/3 (both run by the compiled steady step, fc/controllers/compiled.py),
+        else the user's controller inside its guard, with this cascade (then INTSMC) as its
+        fallback (fc/controllers/guard.py)."""
         cascade = Cascade(self.params.to_cascade_config(), self.config.airframe, self.config.control_period_s,
                           diagnostics=self._diagnostics)
         code = int(self.params.get("FC_CONTROLLER"))
         previous = self.guard
+        self.compiled_law = cascade
         if code < 2:
             self.guard = None
             return cascade
         cls = self.choice.cls if code == self.choice.code and not self.choice.builtin else builtin_classes()[code]
         setup = self._controller_setup(cascade)
+        if cls.compiled:  # a built-in baseline: trusted as the paper's laws are (no guard)
+            self.guard = None
+            self.compiled_law = cls.compiled_step(setup)
+            return cascade
 
         def fallback() -> Cascade:
             cascade.reset()
@@ -319,8 +329,8 @@ class FlightController:
 
     @property
     def active_controller(self):
-        """What the vehicle's control step calls: the cascade or the guarded controller."""
-        return self.cascade if self.guard is None else self.guard
+        """What the vehicle's control step calls: the compiled law or the guarded controller."""
+        return self.compiled_law if self.guard is None else self.guard
 
     def _controller_switch_refusal(self, value) -> str | None:
         """FC_CONTROLLER's validator: no switch while armed; 4 only with a user controller."""

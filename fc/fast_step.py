@@ -34,6 +34,9 @@ from fc.links.plant_link import (
     _R_TIME,
     sensor_datagram_kernel,
 )
+from fc.controllers.compiled import KERNEL_CASCADE, KERNEL_INDI
+from fc.controllers.indi import indi_kernel
+from fc.controllers.pid import px4_kernel
 from fc.quadrotor.cascade import cascade_kernel
 from fc.vehicle.offboard_follow import STEADY, offboard_follow_step
 from sitl_common.mavlink_frames import _encode_frames
@@ -50,8 +53,8 @@ NEED_ROOM = 2  # nothing done: drain the log's queue, then call again
 
 # Scalar parameters.
 (IP_TIME_SLOT, IP_CONTROLS, IP_MODE, IP_DIAG_CONTROLS, IP_SYSID, IP_COMPID, IP_LOG, IP_TERMS_EVERY, IP_MAX_AGE,
- IP_FRAMES) = range(10)
-IP_SIZE = 10
+ IP_FRAMES, IP_KERNEL) = range(11)
+IP_SIZE = 11
 _STEP_LOG_BYTES = 8192
 _STEP_LOG_RECORDS = 8
 
@@ -123,7 +126,13 @@ def fc_step(h, data, answered_us, horizon_us, steady, last_odometry_us, last_rpm
                             h.f_state, h.f_corr, h.f_gains, h.f_work, h.f_clock, h.ref_rows,
                             h.y_state, h.y_corr, h.y_gains, h.y_work, h.y_clock, h.ref_yaw_rows) != STEADY:
         return DECODED, 0, 0, 0, 0  # (it changed nothing: the general path takes the step)
-    cascade_kernel(h.est, h.ref, h.io, h.diag, h.mem, h.consts)
+    kernel = ip[IP_KERNEL]  # the law that flies (fc/controllers/compiled.py: KERNELS)
+    if kernel == KERNEL_CASCADE:
+        cascade_kernel(h.est, h.ref, h.io, h.diag, h.mem, h.consts)
+    elif kernel == KERNEL_INDI:
+        indi_kernel(h.est, h.ref, h.io, h.diag, h.mem, h.consts)
+    else:
+        px4_kernel(h.est, h.ref, h.io, h.diag, h.mem, h.consts)
     # PlantLink.answer
     a = h.answer
     a[0] = t
@@ -154,21 +163,21 @@ class FastStep:
     def key(self) -> tuple:
         """What the structref depends on: a change means arrays were replaced."""
         fc = self.fc
-        return fc.cascade, fc.vehicle.commander.timeline.version
+        return fc.compiled_law, fc.vehicle.commander.timeline.version
 
     def build(self) -> None:
         fc = self.fc
-        plant, log, cascade = fc.plant, fc.log, fc.cascade
+        plant, log, cascade = fc.plant, fc.log, fc.compiled_law  # (the paper's cascade or a baseline's kernel)
         commander = fc.vehicle.commander
         f, y, tl = commander._follow, commander._yaw_follow, commander.timeline
         dec, enc = plant._decoder, plant._encoder
         from fc.estimation.estimator import GRAVITY_NED_M_S2
-        from fc.quadrotor.cascade import _IO
         from fc.vehicle.commander import _EST_SLOTS
 
         ip = self.ip
         ip[IP_TIME_SLOT], ip[IP_CONTROLS], ip[IP_MODE] = plant._time_slot, plant._controls, plant._mode
         ip[IP_DIAG_CONTROLS] = cascade.controls_slot
+        ip[IP_KERNEL] = cascade.kernel_code
         ip[IP_SYSID], ip[IP_COMPID] = plant.codec.srcSystem, plant.codec.srcComponent
         ip[IP_LOG] = log is not None
         ip[IP_TERMS_EVERY] = log.terms_every if log is not None else 1
@@ -190,7 +199,7 @@ class FastStep:
             tl.times, tl.seqs, tl.rows, tl.state, tl.applied_row,
             f._state, f._corr._axes, f._gains, f._work, f._clock, commander._ref_rows,
             y._state, y._corr._axes, y._gains, y._work, y._clock, commander._ref_yaw_rows,
-            commander.reference.values, _IO, cascade.diagnostics, cascade._state, cascade._constants,
+            commander.reference.values, cascade.io, cascade.diagnostics, cascade._state, cascade._constants,
             plant._answer, enc._index, enc._plan, enc._runs, enc._scratch, enc._out,
             *log_arrays, ip,
         )

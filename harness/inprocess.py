@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fc.controllers.guard import GuardedController
 from fc.estimation.estimator import Estimator
 from fc.quadrotor.cascade import Cascade
 from fc.quadrotor.cascade_config import CascadeConfig
@@ -29,6 +30,7 @@ class Trace:
     position_error_m: list[np.ndarray] = field(default_factory=list)
     sliding_outer: list[np.ndarray] = field(default_factory=list)
     rotor_cmd: list[np.ndarray] = field(default_factory=list)
+    signals: list[np.ndarray] = field(default_factory=list)  # the bus of the paper's symbols, with `record_signals`
     crashed_at_s: float | None = None
 
     def max_error_after(self, t_s: float) -> float:
@@ -36,12 +38,13 @@ class Trace:
 
 
 def controller_step(spec: str, period_s: float = 0.002, params: dict | None = None,
-                    notify=lambda level, text: None):
+                    notify=lambda level, text: None, library: bool = False):
     """The FC's step for controller `spec` (a name or module:Class, fc/controllers/registry.py)
-    with the FC's parameter defaults and `params`: the cascade itself for the paper's laws, else
-    the controller inside its guard with INTSMC as the fallback, as the FC builds them. Returns
-    the object whose `step(est, ref)` gives ω (rad/s)."""
-    from fc.controllers.guard import GuardedController
+    with the FC's parameter defaults and `params`: the cascade itself for the paper's laws, a
+    baseline's compiled step, else the controller inside its guard with INTSMC as the fallback,
+    as the FC builds them; `library`: a baseline's Python class inside the guard instead (the
+    library path its compiled step replaces). Returns the object whose `step(est, ref)` gives
+    ω (rad/s)."""
     from fc.controllers.interface import ControllerSetup
     from fc.controllers.registry import parameter_table, resolve
     from fc.params.store import ParameterStore
@@ -57,13 +60,17 @@ def controller_step(spec: str, period_s: float = 0.002, params: dict | None = No
     if choice.code < 2:
         return cascade
     setup = ControllerSetup(BEBOP2, period_s, cascade.model, store.snapshot(), signals)
+    if choice.cls.compiled and not library:
+        return choice.cls.compiled_step(setup)
     return GuardedController.build(choice.cls, setup, lambda: cascade, notify, 0.0, 1)
 
 
 def fly(trajectory, cascade_config: CascadeConfig | str, duration_s: float, *, initial_error_m=(0.0, 0.0, 0.0),
-        gusts: bool = False, faults=(), period_s: float = 0.002, params: dict | None = None) -> Trace:
+        gusts: bool = False, faults=(), period_s: float = 0.002, params: dict | None = None,
+        library: bool = False, record_signals: bool = False) -> Trace:
     """Fly `trajectory` with the cascade of `cascade_config`, or with the controller a name or
-    module:Class gives (`controller_step`, with `params`)."""
+    module:Class gives (`controller_step`, with `params` and `library`). `record_signals`: keep
+    every step's diagnostics vector (fc.quadrotor.cascade.DIAGNOSTICS) in the trace."""
     start = trajectory.sample(0.0).position_ned_m + np.asarray(initial_error_m, dtype=float)
     plant = PlantConfig(start=StartConfig(in_air=True, position_ned_m=tuple(float(v) for v in start)),
                         wind=WindConfig(gusts=paper_gusts() if gusts else ()))
@@ -71,7 +78,7 @@ def fly(trajectory, cascade_config: CascadeConfig | str, duration_s: float, *, i
     for time_s, rotor in faults:
         sim.schedule(RotorEffectivenessEvent(rotor, 0.5), time_s)
     if isinstance(cascade_config, str):
-        cascade = controller_step(cascade_config, period_s, params)
+        cascade = controller_step(cascade_config, period_s, params, library=library)
     else:
         cascade = Cascade(cascade_config, BEBOP2, period_s)
     estimator = Estimator()
@@ -98,6 +105,9 @@ def fly(trajectory, cascade_config: CascadeConfig | str, duration_s: float, *, i
         trace.sliding_outer.append(cascade.translational.out.s.copy() if isinstance(cascade, Cascade) else
                                    np.full(3, np.nan))
         trace.rotor_cmd.append(w.copy())
+        if record_signals:
+            bus = cascade._signals.values if isinstance(cascade, GuardedController) else cascade.diagnostics
+            trace.signals.append(bus.copy())
         sim.set_actuators([rotor_speed_to_control(x) for x in w], armed=True)
         sim.step()
         if sim.model.crashed:

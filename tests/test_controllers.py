@@ -107,6 +107,27 @@ def test_the_papers_laws_through_the_contract_fly_the_cascades_bits(name):
     assert choice.cls.compiled and choice.code == (0 if name == "intsmc" else 1)
 
 
+# ------------------------------------------------------------------ the baselines, compiled
+@pytest.mark.parametrize("spec", ["indi", "pid"])
+def test_each_baselines_compiled_step_flies_its_python_classes_bits(spec):
+    """The FC flies a baseline as one fused kernel (fc/controllers/compiled.py); its Python class,
+    inside the guard, is the library path it replaces. The spiral from a 2 m initial error (the
+    position limits, the tilt limit and the transient all taken) both ways: the same rotor
+    commands and the same logged signals, bit for bit, every step (NaN where neither writes)."""
+    from fc.controllers.compiled import CompiledStep
+    from ground.trajectories import Spiral
+    from harness.inprocess import controller_step, fly
+
+    compiled, library = (fly(Spiral(), spec, 2.0, initial_error_m=(-2, -2, -2), record_signals=True, library=lib)
+                         for lib in (False, True))
+    assert compiled.crashed_at_s is None and len(compiled.rotor_cmd) == 1000
+    assert np.array_equal(np.array(compiled.rotor_cmd), np.array(library.rotor_cmd))
+    assert np.array_equal(np.array(compiled.signals), np.array(library.signals), equal_nan=True)
+    step = controller_step(spec)
+    assert isinstance(step, CompiledStep) and step.kernel_code == (1 if spec == "indi" else 2)
+    assert step.nonfinite_steps == 0
+
+
 # ------------------------------------------------------------------ selection and parameters
 def test_a_user_controller_is_found_by_module_and_class_and_registers_its_parameters():
     from fc.controllers.registry import parameter_table, resolve
@@ -227,8 +248,7 @@ def _check_designed_step(spec: str, t: np.ndarray, e: np.ndarray) -> None:
     assert np.max(np.abs(e[:, 1:])) < 0.1 * STEP_M
 
 
-# (The baselines are plain Python: a flight costs several times the compiled laws'. The bound
-# on wall time is for a loaded 2-core machine, not a claim about speed: docs/benchmarks.md.)
+# (The bound on wall time is for a loaded 2-core machine, not a claim about speed: docs/benchmarks.md.)
 SLOW = pytest.mark.timeout(900)
 
 

@@ -227,3 +227,23 @@ def test_estimate_streams_are_the_builders_packed_by_pymavlink():
         for msg_id in ESTIMATE_STREAMS:
             assert streams.frame(msg_id, fast, t_us) == pack_message(build_message(msg_id, status), slow), msg_id
     assert fast.seq == slow.seq
+
+
+@pytest.mark.parametrize("spec", ["indi", "pid"])
+def test_the_fcs_compiled_step_flies_each_baseline_as_its_python_step(spec):
+    """The FC and its plant in one process (bench/fc_step.py's rig), the spiral from a 3.5 m
+    error: the FC's compiled steady step running the baseline's kernel (fc/fast_step.py) and
+    every step through Python end in the same plant state, bit for bit."""
+    from bench.fc_step import Rig
+    from fc.controllers.compiled import CompiledStep
+
+    ends, used = [], []
+    for compiled in (True, False):
+        rig = Rig(spec, compiled, None)
+        rig.fly(600)
+        assert isinstance(rig.fc.compiled_law, CompiledStep) and rig.fc.guard is None
+        used.append(rig.fc._fast.used if rig.fc._fast is not None else 0)
+        state = rig.plant.sim.model.state.copy()
+        ends.append((rig.close(), state))
+    assert used[0] > 500 and used[1] == 0  # the compiled step took the flight; the other path never
+    assert not ends[0][0][0] and np.array_equal(ends[0][1], ends[1][1])

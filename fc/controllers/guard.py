@@ -1,6 +1,7 @@
 """Keeping a controller's bad commands from the rotors (docs/controllers.md, "Safety").
 
-Every controller that the FC does not run compiled (the baselines and every user controller)
+Every controller that the FC does not run compiled (every user controller; the built-in ones,
+the paper's laws and the two baselines, run as compiled kernels, fc/controllers/compiled.py)
 flies inside `GuardedController`. Each step it checks what the controller returned: an exception,
 anything but four finite rotor speeds, or a step slower than `CTRL_BUDGET` for
 `CTRL_OVERRUNS` steps in a row fails the controller. That step and every later one of the
@@ -28,17 +29,13 @@ from collections.abc import Callable
 
 import numpy as np
 
+from fc.controllers.compiled import FLOAT_SLOTS, rotor_outputs_kernel
 from fc.controllers.interface import Controller, ControllerInput, ControllerSetup, diagnostics_record
 from fc.quadrotor.cascade import DIAGNOSTICS, Cascade
 from fc.state import Estimate, Reference
 from sitl_common.records import Bus
-from sitl_common.sim_protocol import ROTOR_SPEED_MAX_RAD_S, ROTOR_SPEED_MIN_RAD_S
 
 SELF_CHECK_STEPS = 50
-
-# The float slots of the paper's bus: NaN ("does not apply") until the controller writes them.
-_FLOAT_SLOTS = np.array([i for path, f in DIAGNOSTICS.leaves() if f.type.startswith("float")
-                         for i in range(DIAGNOSTICS.span(path).start, DIAGNOSTICS.span(path).stop)], dtype=np.int64)
 
 
 def command_fault(command: object) -> str | None:
@@ -122,9 +119,10 @@ class GuardedController:
         self.controls = signals.view("allocation.controls")
         self._speeds = signals.view("allocation.rotor_speed")
         self._speeds_sq = signals.view("allocation.rotor_speed_sq")
+        self._command = np.zeros(4)
         self._engaged = False
         self.steps = 0
-        signals.values[_FLOAT_SLOTS] = math.nan
+        signals.values[FLOAT_SLOTS] = math.nan
         if construction_error is not None:
             self.failure = construction_error
             self.fallback = fallback()
@@ -203,12 +201,8 @@ class GuardedController:
         return np.asarray(command, dtype=np.float64)
 
     def _write(self, command: np.ndarray) -> None:
-        speeds = self._speeds
-        np.clip(command, ROTOR_SPEED_MIN_RAD_S, ROTOR_SPEED_MAX_RAD_S, out=speeds)
-        np.multiply(speeds, speeds, out=self._speeds_sq)
-        span = ROTOR_SPEED_MAX_RAD_S - ROTOR_SPEED_MIN_RAD_S
-        np.subtract(speeds, ROTOR_SPEED_MIN_RAD_S, out=self.controls)
-        self.controls /= span  # sim_protocol.rotor_speed_to_control (speeds are within the range)
+        self._command[:] = command  # (one array type for the kernel, whatever the controller returned)
+        rotor_outputs_kernel(self._command, self._speeds, self._speeds_sq, self.controls)
 
     def _fail(self, reason: str) -> None:
         self.failure = reason

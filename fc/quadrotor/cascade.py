@@ -6,8 +6,8 @@ compiled call (`cascade_kernel`), which runs the pieces in order, each from its 
 
     incremental terms   fc.estimation.incremental.incremental_terms_kernel   (ÿ0, u0; §2.2)
     outer loop          fc.quadrotor.translational.translational_kernel       (Eq. (7)/(14), n = 3)
-    Eq. (34)            fc.quadrotor.command_conversion.convert_kernel
-    command filter      fc.quadrotor.attitude_filter.filter_update_kernel     (η_c, η̇_c, η̈_c)
+    Eq. (34)            fc.quadrotor.command_conversion.convert_kernel        } attitude_command_kernel
+    command filter      fc.quadrotor.attitude_filter.filter_update_kernel     } (η_c, η̇_c, η̈_c)
     inner loop          fc.quadrotor.rotational.rotational_kernel             (Eq. (7)/(14), n = 4)
     rotor limits        fc.quadrotor.allocation.allocate_kernel, rotor_speeds_kernel
     HIL controls        ω → [0, 1] (sitl_common.sim_protocol's contract)
@@ -172,6 +172,19 @@ _CONTROL_SPAN = ROTOR_SPEED_MAX_RAD_S - ROTOR_SPEED_MIN_RAD_S
 
 
 @jit
+def attitude_command_kernel(u_tr, psi, mass_kg, tan_max_tilt, min_up, ad, bd, af, bf, yaw_r, yaw_rate_r, yaw_accel_r,
+                            conversion, eta_c, eta_c_dot, eta_c_ddot):
+    """Eq. (34) of u_tr at heading ψ into `conversion` (`convert_kernel`'s layout), then the
+    command filter's step toward φ_r, θ_r (η_c, η̇_c, η̈_c) and ψ_c = ψ_r with its derivatives
+    (the cascade's and the INDI baseline's, fc/controllers/indi.py)."""
+    convert_kernel(u_tr[0], u_tr[1], u_tr[2], psi, mass_kg, tan_max_tilt, min_up, conversion)
+    filter_update_kernel(ad, bd, af, bf, eta_c[0:2], eta_c_dot[0:2], eta_c_ddot[0:2], conversion[0:2])
+    eta_c[2] = yaw_r
+    eta_c_dot[2] = yaw_rate_r
+    eta_c_ddot[2] = yaw_accel_r
+
+
+@jit
 def cascade_kernel(est, ref, io, diag, mem, c):
     """One step of the cascade (module docstring), all state in `mem`, outputs in `diag`."""
     p, v, eu, om, f, acc, w, dcm = io[0], io[1], io[2], io[3], io[4], io[5], io[6], io[7]
@@ -217,12 +230,9 @@ def cascade_kernel(est, ref, io, diag, mem, c):
         diag[_D_OUTER_U0 + i] = filtered[3 + i]
     # Eq. (34), exact and singularity-free; the heading is the measured ψ (the paper's ψ).
     conversion = diag[_D_CONV:_D_CONV + 8]
-    convert_kernel(u_tr[0], u_tr[1], u_tr[2], euler[2], c[_C_MASS], c[_C_TAN], c[_C_MIN_UP], conversion)
-    filter_update_kernel(c[_C_AD:_C_AD + 4].reshape((2, 2)), c[_C_BD:_C_BD + 2], c[_C_AF:_C_AF + 4].reshape((2, 2)),
-                         c[_C_BF:_C_BF + 2], eta_c[0:2], eta_c_dot[0:2], eta_c_ddot[0:2], conversion[0:2])
-    eta_c[2] = ref[ryaw]
-    eta_c_dot[2] = ref[ryaw_rate]
-    eta_c_ddot[2] = ref[ryaw_accel]
+    attitude_command_kernel(u_tr, euler[2], c[_C_MASS], c[_C_TAN], c[_C_MIN_UP], c[_C_AD:_C_AD + 4].reshape((2, 2)),
+                            c[_C_BD:_C_BD + 2], c[_C_AF:_C_AF + 4].reshape((2, 2)), c[_C_BF:_C_BF + 2], ref[ryaw],
+                            ref[ryaw_rate], ref[ryaw_accel], conversion, eta_c, eta_c_dot, eta_c_ddot)
     # Inner loop → ω² (rad²/s²).
     w2_cmd = diag[_D_INNER_U:_D_INNER_U + 4]
     rotational_kernel(euler, rate, force, raw[6:9], filtered[6:9], filtered[9], filtered[10:14], eta_c, eta_c_dot,
@@ -295,6 +305,7 @@ class Cascade:
         self.rotor_speed_cmd = view("allocation.rotor_speed")
         self.controls = view("allocation.controls")
         self.controls_slot = DIAGNOSTICS.span("allocation.controls").start  # (for compiled callers)
+        self.kernel_code, self.io = 0, _IO  # fc/controllers/compiled.py: KERNEL_CASCADE
         consts = np.zeros(_CONSTANTS.slots)
         bus = Bus(_CONSTANTS, consts)
         filt, alloc = self.attitude_filter, self.allocator
