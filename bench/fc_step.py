@@ -16,6 +16,7 @@ initial error, as in Scenario 1; both paths of each controller must end in the s
 
     python bench/fc_step.py [--steps 3000] [--repeats 5] [--no-log] [--json] [--baselines]
     python bench/fc_step.py --laws     # INTSMC vs NTSMC: the cascade step alone, tight loop
+    python bench/fc_step.py --controllers  # the controller step alone, baselines compiled and library
 """
 
 from __future__ import annotations
@@ -193,6 +194,60 @@ def laws() -> dict[str, float]:
     return out
 
 
+def controller_steps(steps: int = 300, repeats: int = 5) -> dict[str, float]:
+    """µs per controller step alone (`harness.inprocess.controller_step`, the object the FC's
+    Python step calls) along the Scenario 1 spiral from its 3.5 m error: the compiled INTSMC
+    cascade, each baseline's compiled step and its Python class inside the guard (the library
+    path), interleaved repeat by repeat; the median of `repeats` × `steps`."""
+    import numpy as np
+
+    from ground.trajectories import Spiral
+    from harness.inprocess import controller_step
+    from plant_sitl.config import PlantConfig, StartConfig
+    from plant_sitl.simulator import Simulator
+    from fc.estimation.estimator import Estimator
+    from fc.state import Reference
+    from sitl_common.sim_protocol import rotor_speed_to_control
+
+    variants = {"intsmc compiled": ("intsmc", False), **{f"{b} {p}": (b, p == "library") for b in BASELINES
+                                                        for p in PATHS}}
+    flights = {}
+    for key, (spec, library) in variants.items():
+        trajectory = Spiral()
+        start = trajectory.sample(0.0).position_ned_m + np.array([-2.0, -2.0, -2.0])
+        sim = Simulator(PlantConfig(start=StartConfig(in_air=True, position_ned_m=tuple(start))))
+        flights[key] = (sim, Estimator(), Reference(), controller_step(spec, library=library), trajectory)
+    per: dict[str, list[float]] = {key: [] for key in variants}
+    clock = time.perf_counter
+    for _ in range(repeats):
+        for key, (sim, estimator, ref, step, trajectory) in flights.items():
+            spent = 0.0
+            for _ in range(steps):
+                r, t_us = sim.readings, sim.time_us
+                estimator.update_imu(t_us, r.accel_body_m_s2, r.gyro_body_rad_s)
+                o = r.odometry
+                estimator.update_odometry(t_us, o.position_ned_m, o.quaternion, o.velocity_body_frd_m_s)
+                for i in range(4):
+                    estimator.update_rotor_speed(t_us, i, r.rotor_speeds_rad_s[i])
+                est = estimator.finish_step()
+                s = trajectory.sample(sim.time_s)
+                ref.position_ned_m[:], ref.velocity_ned_m_s[:], ref.accel_ned_m_s2[:] = (
+                    s.position_ned_m, s.velocity_ned_m_s, s.accel_ned_m_s2)
+                ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_accel_rad_s2 = s.yaw_rad, s.yaw_rate_rad_s, s.yaw_accel_rad_s2
+                est.time_us = t_us
+                t0 = clock()
+                w = step.step(est, ref)
+                spent += clock() - t0
+                sim.set_actuators([rotor_speed_to_control(x) for x in w], armed=True)
+                sim.step()
+            per[key].append(spent / steps * 1e6)
+    medians = {key: float(np.median(values)) for key, values in per.items()}
+    for key, value in medians.items():
+        print(f"  {key:16s} {value:8.1f} µs per step   {value / medians['intsmc compiled']:6.2f}× the compiled INTSMC",
+              flush=True)
+    return medians
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=3000)
@@ -201,7 +256,11 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--laws", action="store_true", help="only compare the INTSMC and NTSMC cascade steps")
     parser.add_argument("--json", action="store_true", help="print the raw result as JSON")
     parser.add_argument("--baselines", action="store_true", help="also the INDI and PX4-cascade baselines (both paths)")
+    parser.add_argument("--controllers", action="store_true",
+                        help="only the controller steps: INTSMC, and each baseline compiled and as its Python class")
     args = parser.parse_args(argv)
+    if args.controllers:
+        return {"machine": machine(), "controller_steps": controller_steps()}
     if args.laws:
         return {"machine": machine(), "laws": laws()}
     result = {"machine": machine(), **run(args.steps, args.repeats, log=not args.no_log, baselines=args.baselines)}
