@@ -578,7 +578,8 @@ def _search_gains(scenario, args, params) -> int:
 
 def _warm_up(args) -> int:
     """One 0.1 s flight of Scenario 1 and its metrics, in a scratch directory: every kernel the
-    processes use is compiled into numba's cache (__pycache__), one process at a time."""
+    processes use is compiled into numba's cache (__pycache__), one process at a time; then the
+    baselines' Python classes (fc/controllers/compiled.py)."""
     import tempfile
 
     from ground.metrics import write_results
@@ -594,6 +595,10 @@ def _warm_up(args) -> int:
         run_scenario(scenario, "intsmc", Path(tmp) / "run", duration_s=0.1,
                      options=StackOptions(ready_timeout_s=3600.0))
         write_results(Path(tmp) / "run", scenario.paper)
+    from fc.controllers import compiled
+    from sitl_common.airframe import BEBOP2
+
+    compiled.warm_up(BEBOP2, 0.002, library=True)  # (the baselines' Python classes, for in-process use)
     print(f"kernels compiled and cached in {time.monotonic() - wall0:.1f} s")
     return 0
 

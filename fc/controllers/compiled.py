@@ -157,9 +157,10 @@ class CompiledStep:
         return int(self._state[self._nonfinite_slot])
 
 
-def warm_up(airframe, step_s: float) -> None:
-    """Load (or compile) the baselines' fused kernels and their parts, by one throwaway step of
-    each through both paths, so no control step waits for the compiler."""
+def warm_up(airframe, step_s: float, library: bool = False) -> None:
+    """Load (or compile) the baselines' fused kernels by one throwaway step of each, so no control
+    step waits for the compiler; `library`: also their Python classes' part kernels (`ground
+    warm-up`, for in-process use: the FC never runs them)."""
     from fc.controllers.interface import ControllerInput, ControllerSetup
     from fc.controllers.registry import builtin_classes, parameter_table
     from fc.params.store import ParameterStore
@@ -177,4 +178,5 @@ def warm_up(airframe, step_s: float) -> None:
         model = Cascade(params.to_cascade_config(), airframe, step_s, diagnostics=signals.values).model
         setup = ControllerSetup(airframe, step_s, model, params.snapshot(), signals)
         cls.compiled_step(setup).step(est, ref)
-        cls(setup).step(ControllerInput(0, est, ref, step_s))
+        if library:
+            cls(setup).step(ControllerInput(0, est, ref, step_s))
