@@ -57,7 +57,13 @@ def _slope_mb_per_min(samples: list[tuple[float, float]]) -> float:
     return float(np.polyfit(t / 60.0, m, 1)[0])
 
 
-def fly(minutes: float, sample_s: float, traced: bool, run: Path) -> dict:
+def _fifo(pid: int, priority: int) -> None:
+    """Put a process's main thread (the one that steps and paces) under SCHED_FIFO; its log
+    writer threads keep the normal policy, so a busy writer cannot hold the stepping thread off."""
+    os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(priority))
+
+
+def fly(minutes: float, sample_s: float, traced: bool, run: Path, fifo_priority: int = 0) -> dict:
     from ground.link import GroundLink
     from ground.processes import Managed
     from sitl_common.mavlink_io import mavlink
@@ -70,13 +76,17 @@ def fly(minutes: float, sample_s: float, traced: bool, run: Path) -> dict:
                                             "--config", str(config), "--log-dir", str(run), "--quiet"]), run)
     g = GroundLink(listen_port=0).start()
     fc = None
-    out: dict = {"minutes": minutes, "tracemalloc": traced, "load_start": os.getloadavg()}
+    out: dict = {"minutes": minutes, "tracemalloc": traced, "fifo_priority": fifo_priority,
+                 "load_start": os.getloadavg()}
     try:
         plant_port = int(plant.ready(run / "plant.port", 600.0))
         fc = Managed("fc", wrap("fc", ["fc", "--plant", f"127.0.0.1:{plant_port}", "--gcs-port", str(g.port),
                                        "--gcs-local-port", "0", "--api-local-port", "0", "--api-port", "0",
                                        "--ports-file", str(run / "fc.ports"), "--log-dir", str(run), "--quiet"]), run)
         fc.ready(run / "fc.ports", 600.0)
+        if fifo_priority:
+            _fifo(plant.proc.pid, fifo_priority)
+            _fifo(fc.proc.pid, fifo_priority)
         g.connect(120.0)
         g.wait_for("ATTITUDE", 120.0)
         for msg_id in (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE):
@@ -149,16 +159,19 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--sample", type=float, default=5.0, help="seconds between RSS samples")
     parser.add_argument("--tracemalloc", action="store_true")
+    parser.add_argument("--fifo", type=int, default=0, metavar="PRIORITY",
+                        help="run the plant's and the FC's stepping threads under SCHED_FIFO at this priority "
+                             "(1-99; needs CAP_SYS_NICE; 0: the normal scheduler)")
     parser.add_argument("--keep", type=Path, help="keep the run's logs in this directory")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     result: dict = {"machine": machine()}
     if args.keep is not None:
         args.keep.mkdir(parents=True, exist_ok=True)
-        result["run"] = fly(args.minutes, args.sample, args.tracemalloc, args.keep)
+        result["run"] = fly(args.minutes, args.sample, args.tracemalloc, args.keep, args.fifo)
     else:
         with tempfile.TemporaryDirectory(prefix="bench-long-") as tmp:
-            result["run"] = fly(args.minutes, args.sample, args.tracemalloc, Path(tmp))
+            result["run"] = fly(args.minutes, args.sample, args.tracemalloc, Path(tmp), args.fifo)
     if args.json:
         print(json.dumps(result, indent=2, default=str))
     else:
