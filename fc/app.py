@@ -269,6 +269,7 @@ class FlightController:
         self.vehicle = Vehicle(self.params, self.estimator, math.sqrt(self.cascade.model.hover_rotor_speed_sq_rad2_s2),
                                tuple(self.ports), Reference(values[n_est:n_est + n_ref]))
         self.vehicle.arm_check = self._controller_arm_check
+        self.vehicle.attitude_setpoint_refusal = self._attitude_setpoint_refusal
         if previous is not None:
             self.params.on_change.remove(previous._on_param_change)
             self.vehicle.mission = previous.mission
@@ -362,6 +363,15 @@ class FlightController:
             return f"Arming denied: controller {guard.name} fails its self-check: {reason}"
         guard.rearm()
         return None
+
+    def _attitude_setpoint_refusal(self) -> str | None:
+        """Why the controller flying cannot take an attitude setpoint (None: it can). The paper's
+        cascade takes them (Reference.attitude_mode); another controller says so with
+        `attitude_setpoints = True`; a failed one has been replaced by the cascade."""
+        guard = self.guard
+        if guard is None or guard.failed or getattr(type(guard.controller), "attitude_setpoints", False):
+            return None
+        return f"controller {guard.name} takes position setpoints only"
 
     def _log_controller(self, time_us: int, values: np.ndarray) -> None:
         """A guarded controller's declared diagnostics, on /fc/controller each step it flies."""

@@ -172,7 +172,7 @@ class FastStep:
         f, y, tl = commander._follow, commander._yaw_follow, commander.timeline
         dec, enc = plant._decoder, plant._encoder
         from fc.estimation.estimator import GRAVITY_NED_M_S2
-        from fc.vehicle.commander import _EST_SLOTS
+        from fc.vehicle.offboard_follow import EST_SLOTS
 
         ip = self.ip
         ip[IP_TIME_SLOT], ip[IP_CONTROLS], ip[IP_MODE] = plant._time_slot, plant._controls, plant._mode
@@ -195,7 +195,7 @@ class FastStep:
         arrays = (
             dec._kinds, dec._runs, dec._scratch, dec.values, dec._frames, plant._fields.array, plant._result,
             fc.estimator.estimate.values, GRAVITY_NED_M_S2,
-            _EST_SLOTS, commander._last_position, commander._ints, commander._floats,
+            EST_SLOTS, commander._last_position, commander._ints, commander._floats,
             tl.times, tl.seqs, tl.rows, tl.state, tl.applied_row,
             f._state, f._corr._axes, f._gains, f._work, f._clock, commander._ref_rows,
             y._state, y._corr._axes, y._gains, y._work, y._clock, commander._ref_yaw_rows,

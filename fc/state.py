@@ -39,7 +39,17 @@ REFERENCE = Group("reference", "intsmc_sitl/Reference", (
     Field("yaw_rad", "float32", 1, "rad", "ψ_r"),
     Field("yaw_rate_rad_s", "float32", 1, "rad/s", "ψ̇_r"),
     Field("yaw_accel_rad_s2", "float32", 1, "rad/s^2", "ψ̈_r"),
-), doc="What the outer loop tracks, continuous in P, V and A.")
+    Field("attitude_mode", "uint8", 1, "", "what the cascade's outer loop does (ATTITUDE_MODE_*): 0 tracks "
+          "P_r; 1 is bypassed by an attitude-and-thrust setpoint; 2 holds altitude only under a commanded attitude"),
+    Field("roll_rad", "float32", 1, "rad", "φ of an attitude setpoint (modes 1, 2)"),
+    Field("pitch_rad", "float32", 1, "rad", "θ of an attitude setpoint (modes 1, 2)"),
+    Field("thrust_per_mass_m_s2", "float32", 1, "m/s^2", "T/m of an attitude setpoint (mode 1)"),
+), doc="What the cascade tracks: P, V, A (continuous) and ψ, or an attitude setpoint with its thrust.")
+
+# Reference.attitude_mode: who makes the inner loop's attitude and thrust command.
+ATTITUDE_MODE_POSITION = 0  # the outer loop, from P_r, V_r, A_r (Eq. (7)/(14) then Eq. (34))
+ATTITUDE_MODE_ATTITUDE = 1  # an attitude setpoint (φ, θ; ψ_r) with its thrust T/m: no outer loop
+ATTITUDE_MODE_ALTITUDE = 2  # φ, θ commanded, T/m from the outer loop's vertical channel (Altitude mode)
 
 _ESTIMATE_RECORD = Record("intsmc_sitl/EstimateBus", [ESTIMATE, _ESTIMATE_INTERNAL])
 ESTIMATE_GROUPS = (ESTIMATE, _ESTIMATE_INTERNAL)  # the bus, in order (for a composed signal vector)
@@ -124,12 +134,17 @@ class Estimate:
 _YAW = _REFERENCE_RECORD.span("reference.yaw_rad").start
 _YAW_RATE = _REFERENCE_RECORD.span("reference.yaw_rate_rad_s").start
 _YAW_ACCEL = _REFERENCE_RECORD.span("reference.yaw_accel_rad_s2").start
+_ATT_MODE = _REFERENCE_RECORD.span("reference.attitude_mode").start
+assert _REFERENCE_RECORD.span("reference.thrust_per_mass_m_s2").stop == _ATT_MODE + 4  # mode, φ, θ, T/m
 
 
 class Reference:
     """What the outer loop tracks: P_r, V_r = Ṗ_r, A_r = P̈_r (NTSMC needs ÿ_r) and the
     heading ψ_r with its first two derivatives (the inner loop needs η̇_r, η̈_r). Always
     continuous in P, V and A (each flight mode's reference generator guarantees it).
+    `attitude_mode` says whether the outer loop makes the inner loop's attitude and thrust
+    command from them (0, the paper's cascade) or an attitude setpoint does (1: offboard attitude
+    and body-rate setpoints; 2: Altitude mode, the outer loop keeping only the vertical channel).
 
     `values` is the REFERENCE bus; the vectors are views of it and the heading terms are slots.
     """
@@ -181,6 +196,26 @@ class Reference:
         values[_YAW] = yaw_rad
         values[_YAW_RATE] = yaw_rate_rad_s
         values[_YAW_ACCEL] = yaw_accel_rad_s2
+
+    @property
+    def attitude_mode(self) -> int:
+        return int(self.values[_ATT_MODE])
+
+    def set_attitude(self, mode: int, roll_rad: float = 0.0, pitch_rad: float = 0.0,
+                     thrust_per_mass_m_s2: float = 0.0) -> None:
+        """An attitude setpoint for the cascade (ATTITUDE_MODE_*); ATTITUDE_MODE_POSITION with
+        no angles gives the outer loop back its job."""
+        values = self.values
+        values[_ATT_MODE] = mode
+        values[_ATT_MODE + 1] = roll_rad
+        values[_ATT_MODE + 2] = pitch_rad
+        values[_ATT_MODE + 3] = thrust_per_mass_m_s2
+
+    @property
+    def attitude_setpoint(self) -> tuple[float, float, float]:
+        """(φ, θ, T/m) of the attitude setpoint in force (meaningful in modes 1 and 2)."""
+        values = self.values
+        return float(values[_ATT_MODE + 1]), float(values[_ATT_MODE + 2]), float(values[_ATT_MODE + 3])
 
     def copy_from(self, other: Reference) -> None:
         self.values[:] = other.values

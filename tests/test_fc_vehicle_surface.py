@@ -88,7 +88,7 @@ def as_bytewise_float(value: int) -> float:
 
 REFERENCE_VALUES = {  # docs/connecting.md, "Vehicle identity and modes"
     FlightMode.POSCTL: 196608, FlightMode.OFFBOARD: 393216, FlightMode.HOLD: 50593792,
-    FlightMode.TAKEOFF: 33816576, FlightMode.LAND: 100925440, FlightMode.ORBIT: 16973824,
+    FlightMode.TAKEOFF: 33816576, FlightMode.LAND: 100925440, FlightMode.ORBIT: 16973824, FlightMode.ALTCTL: 131072,
 }
 
 
@@ -111,7 +111,7 @@ def test_every_px4_mode_encodes_as_main_shl16_or_sub_shl24():
         assert decode_custom_mode(mode.custom_mode) == (main, sub)
         assert PX4Mode.from_main_sub(main, sub) is mode
     assert [m.display_name for m in FlightMode] == [
-        "Position", "Hold", "Takeoff", "Land", "Offboard", "Orbit", "Mission", "Return"]
+        "Position", "Altitude", "Hold", "Takeoff", "Land", "Offboard", "Orbit", "Mission", "Return"]
     with pytest.raises(ValueError):
         encode_custom_mode(256, 0)
 
@@ -123,6 +123,7 @@ def test_do_set_mode_main_and_sub_form_as_mavsdk_sends():
     assert mode_from_do_set_mode(custom, 4, 2) is FlightMode.TAKEOFF
     assert mode_from_do_set_mode(custom, 4, 6) is FlightMode.LAND
     assert mode_from_do_set_mode(custom, 3, 0) is FlightMode.POSCTL
+    assert mode_from_do_set_mode(custom, 2, 0) is FlightMode.ALTCTL
     assert mode_from_do_set_mode(custom | 128, 6, float("nan")) is FlightMode.OFFBOARD  # armed bit, NaN sub
 
 
@@ -135,7 +136,7 @@ def test_do_set_mode_full_custom_mode_form():
 
 def test_do_set_mode_refusals_give_reasons():
     for main, sub, word in ((1, 0, "Manual"), (5, 0, "Acro"), (4, 8, "Follow Me"), (4, 9, "Precision Land"),
-                            (2, 0, "Altitude"), (7, 0, "Stabilized")):
+                            (7, 0, "Stabilized")):
         reason = mode_from_do_set_mode(1, main, sub)
         assert isinstance(reason, str) and word in reason and "not supported by this vehicle" in reason
     for args in ((1, 4, 0), (1, 42, 0)):

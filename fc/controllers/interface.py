@@ -145,6 +145,11 @@ class Controller(_Declared, ABC):
 
     # True only for the built-in laws whose step the FC runs compiled (fc/fast_step.py).
     compiled: ClassVar[bool] = False
+    # True if `step` honours the reference's attitude setpoint (`Reference.attitude_mode` 1: fly
+    # reference.roll_rad, pitch_rad, yaw_rad and thrust_per_mass_m_s2 without the position loop;
+    # 2: the same tilt with the thrust holding the vertical reference). Otherwise the FC refuses
+    # offboard attitude and body-rate setpoints and Altitude mode while this controller flies.
+    attitude_setpoints: ClassVar[bool] = False
 
     @abstractmethod
     def step(self, inputs: ControllerInput) -> np.ndarray:

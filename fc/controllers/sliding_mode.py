@@ -36,6 +36,7 @@ class SlidingModeCascade(Controller):
     """The paper's cascade with one law in both loops (`law`)."""
 
     compiled = True
+    attitude_setpoints = True  # (the cascade's kernel reads Reference.attitude_mode)
     law: ControllerKind = "intsmc"
 
     def __init__(self, setup: ControllerSetup, cascade: Cascade | None = None) -> None:

@@ -39,6 +39,7 @@ from fc.quadrotor.cascade_config import CascadeConfig
 from fc.quadrotor.command_conversion import (
     AttitudeThrustCommand,
     CommandConversionConfig,
+    attitude_acceleration_kernel,
     CommandConverter,
     command_from_vector,
     convert_kernel,
@@ -46,7 +47,7 @@ from fc.quadrotor.command_conversion import (
 from fc.quadrotor.controller_model import ControllerModel
 from fc.quadrotor.rotational import RotationalLoop, rotational_kernel
 from fc.quadrotor.translational import TranslationalLoop, translational_kernel
-from fc.state import Estimate, Reference
+from fc.state import ATTITUDE_MODE_ATTITUDE, ATTITUDE_MODE_POSITION, Estimate, Reference
 from sitl_common.airframe import Airframe
 from sitl_common.records import Bus, Field, Group, Record
 from sitl_common.sim_protocol import ROTOR_SPEED_MAX_RAD_S, ROTOR_SPEED_MIN_RAD_S
@@ -167,8 +168,9 @@ _IO = np.array([Estimate.RECORD.span(p).start for p in (
     "estimate.specific_force_body_m_s2", "estimate.accel_ned_m_s2", "estimate.rotor_speed_rad_s",
     "estimate_internal.body_to_ned")] + [Reference.RECORD.span(p).start for p in (
         "reference.position_ned_m", "reference.velocity_ned_m_s", "reference.accel_ned_m_s2", "reference.yaw_rad",
-        "reference.yaw_rate_rad_s", "reference.yaw_accel_rad_s2")], dtype=np.int64)
+        "reference.yaw_rate_rad_s", "reference.yaw_accel_rad_s2", "reference.attitude_mode")], dtype=np.int64)
 _CONTROL_SPAN = ROTOR_SPEED_MAX_RAD_S - ROTOR_SPEED_MIN_RAD_S
+_OUTER_SPAN = DIAGNOSTICS.span("outer.u_tr").start - _D_OUTER_E  # outer.e … outer.epsilon (u_tr is set below)
 
 
 @jit
@@ -188,7 +190,7 @@ def attitude_command_kernel(u_tr, psi, mass_kg, tan_max_tilt, min_up, ad, bd, af
 def cascade_kernel(est, ref, io, diag, mem, c):
     """One step of the cascade (module docstring), all state in `mem`, outputs in `diag`."""
     p, v, eu, om, f, acc, w, dcm = io[0], io[1], io[2], io[3], io[4], io[5], io[6], io[7]
-    rp, rv, ra, ryaw, ryaw_rate, ryaw_accel = io[8], io[9], io[10], io[11], io[12], io[13]
+    rp, rv, ra, ryaw, ryaw_rate, ryaw_accel, ratt = io[8], io[9], io[10], io[11], io[12], io[13], io[14]
     euler = est[eu:eu + 3]
     rate = est[om:om + 3]
     force = est[f:f + 3]
@@ -216,15 +218,25 @@ def cascade_kernel(est, ref, io, diag, mem, c):
                              mem[_S_INITIALISED] != 0.0)
     mem[_S_HAVE_RATE] = 1.0
     mem[_S_INITIALISED] = 1.0
-    # Outer loop → u_tr (NED acceleration).
+    # Outer loop → u_tr (NED acceleration); an attitude setpoint bypasses it (mode 1) or keeps
+    # its vertical channel only (mode 2, Altitude), its u_tr then what the setpoint means.
     u_tr = diag[_D_OUTER_U:_D_OUTER_U + 3]
-    translational_kernel(est[p:p + 3], est[v:v + 3], ref[rp:rp + 3], ref[rv:rv + 3], ref[ra:ra + 3], est[acc:acc + 3],
-                         filtered[0:3], filtered[3:6], incremental, c[_C_GTR:_C_GTR + 21].reshape((7, 3)),
-                         diag[_D_OUTER_E:_D_OUTER_E + 3], diag[_D_OUTER_E_DOT:_D_OUTER_E_DOT + 3],
-                         diag[_D_OUTER_S:_D_OUTER_S + 3], diag[_D_OUTER_V_EQ:_D_OUTER_V_EQ + 3],
-                         diag[_D_OUTER_V_S:_D_OUTER_V_S + 3], u_tr, diag[_D_OUTER_DU:_D_OUTER_DU + 3],
-                         diag[_D_OUTER_EPS:_D_OUTER_EPS + 3], mem[_S_RHS_TR:_S_RHS_TR + 3],
-                         mem[_S_G1F2_TR:_S_G1F2_TR + 3], mem[_S_WORK_TR:_S_WORK_TR + 9].reshape((3, 3)))
+    attitude_mode = ref[ratt]
+    if attitude_mode == ATTITUDE_MODE_ATTITUDE:
+        for k in range(_D_OUTER_E, _D_OUTER_E + _OUTER_SPAN):
+            diag[k] = math.nan  # ("does not apply")
+    else:
+        translational_kernel(est[p:p + 3], est[v:v + 3], ref[rp:rp + 3], ref[rv:rv + 3], ref[ra:ra + 3], est[acc:acc + 3],
+                             filtered[0:3], filtered[3:6], incremental, c[_C_GTR:_C_GTR + 21].reshape((7, 3)),
+                             diag[_D_OUTER_E:_D_OUTER_E + 3], diag[_D_OUTER_E_DOT:_D_OUTER_E_DOT + 3],
+                             diag[_D_OUTER_S:_D_OUTER_S + 3], diag[_D_OUTER_V_EQ:_D_OUTER_V_EQ + 3],
+                             diag[_D_OUTER_V_S:_D_OUTER_V_S + 3], u_tr, diag[_D_OUTER_DU:_D_OUTER_DU + 3],
+                             diag[_D_OUTER_EPS:_D_OUTER_EPS + 3], mem[_S_RHS_TR:_S_RHS_TR + 3],
+                             mem[_S_G1F2_TR:_S_G1F2_TR + 3], mem[_S_WORK_TR:_S_WORK_TR + 9].reshape((3, 3)))
+    if attitude_mode != ATTITUDE_MODE_POSITION:
+        attitude_acceleration_kernel(ref[ratt + 1], ref[ratt + 2], euler[2],
+                                     ref[ratt + 3] if attitude_mode == ATTITUDE_MODE_ATTITUDE else math.nan,
+                                     c[_C_TAN], u_tr)
     for i in range(3):
         diag[_D_OUTER_Y0 + i] = filtered[i]
         diag[_D_OUTER_U0 + i] = filtered[3 + i]

@@ -138,6 +138,32 @@ def convert_kernel(u1, u2, u3, psi, mass_kg, tan_max_tilt, min_up, out):
     out[ACCELERATION_ERROR] = error
 
 
+@jit
+def attitude_acceleration_kernel(roll, pitch, psi, thrust_per_mass, tan_max_tilt, u_tr):
+    """The acceleration u_tr (NED) that an attitude setpoint means, so Eq. (34) above turns it back
+    into (φ, θ, T/m) with the same limits as the outer loop's commands (tilt, minimum upward thrust).
+
+    From w = −(T/m)[cφ sθ, −sφ, cφ cθ] in the heading frame (module docstring), rotated by ψ into
+    NED. `thrust_per_mass` finite: that thrust (an attitude-and-thrust setpoint). NaN: the upward
+    part of the u_tr already in `u_tr` is kept (the outer loop's vertical channel, Altitude mode)
+    and the thrust is what holds it at this tilt, T/m = up / (cφ cθ), the tilt taken at most the
+    tilt limit so the thrust stays bounded. Where nothing limits, convert_kernel(u_tr, ψ) returns
+    exactly (φ, θ) and this T/m."""
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+    if math.isnan(thrust_per_mass):
+        cos_tilt = cr * cp
+        cos_min = 1.0 / math.sqrt(1.0 + tan_max_tilt * tan_max_tilt)  # cos of the tilt limit
+        thrust_per_mass = -u_tr[2] / (cos_tilt if cos_tilt > cos_min else cos_min)
+    if not thrust_per_mass > 0.0:  # (a rotor pushes one way only: no thrust, no attitude)
+        thrust_per_mass = 0.0
+    w1 = -thrust_per_mass * cr * sp
+    w2 = thrust_per_mass * sr
+    c, s = math.cos(psi), math.sin(psi)
+    u_tr[0] = c * w1 - s * w2
+    u_tr[1] = s * w1 + c * w2
+    u_tr[2] = -thrust_per_mass * cr * cp
+
+
 class CommandConverter:
     """Eq. (34) in the singularity-free heading-frame form, with the limits of the config."""
 

@@ -76,7 +76,7 @@ from typing import Callable
 
 import numpy as np
 
-from fc.state import Estimate, Reference
+from fc.state import ATTITUDE_MODE_ALTITUDE, ATTITUDE_MODE_ATTITUDE, ATTITUDE_MODE_POSITION, Estimate, Reference
 from fc.vehicle import offboard_follow as of
 from fc.vehicle.commander_states import (
     DETECTIONS,
@@ -107,17 +107,16 @@ from fc.vehicle.orbit import CircleGenerator, Orbit, OrbitCommand, OrbitYaw
 from fc.vehicle.reference import FullStateFollower, SmoothingConfig, SmoothTarget
 from fc.vehicle.setpoints import OffboardSetpoint, SetpointKind, SetpointTimeline
 from fc.vehicle.sticks import StickInput, Sticks, StickShaping
+from sitl_common.rotations import euler_rate_matrix
+from sitl_common.sim_protocol import ROTOR_SPEED_MAX_RAD_S
 
 __all__ = [
     "FORCE_MAGIC", "Commander", "CommanderConfig", "CommanderEvent", "EventKind", "LandedState", "OutputMode",
     "Severity", "State",
 ]
 
-_EST = Estimate.RECORD
-# Where the compiled steady step finds the estimate's fields (fc.vehicle.offboard_follow).
-_EST_SLOTS = np.array([_EST.span("estimate.position_ned_m").start, _EST.span("estimate.velocity_ned_m_s").start,
-                       _EST.span("estimate.rotor_speed_rad_s").start], dtype=np.int64)
 
+GRAVITY_M_S2 = 9.81  # the controllers' model's g (fc/quadrotor/controller_model.py), with which ω_hover is computed
 FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 that forces arming/disarming
 
 
@@ -171,10 +170,19 @@ class CommanderConfig:
     offboard_blend_rad_s: float = 2.0  # linear bandwidth of the full-state follower's correction
     offboard_entry_blend: bool = True  # False: first full-state setpoint applies directly
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
+    max_tilt_rad: float = math.radians(60.0)  # FC_TILT_MAX (attitude integrated from body rates)
 
     @property
     def max_accel_z_m_s2(self) -> float:
         return min(self.max_accel_up_m_s2, self.max_accel_down_m_s2)
+
+    @property
+    def thrust_max_per_mass_m_s2(self) -> float:
+        """T/m of all rotors at ω_max in the controllers' model: an attitude setpoint's thrust 1.
+        Hover thrust is the weight at ω_hover and thrust goes with ω², so T_max/m̄ = g (ω_max/ω_hover)²
+        (PX4's normalised thrust with a quadratic thrust model, THR_MDL_FAC = 1)."""
+        ratio = ROTOR_SPEED_MAX_RAD_S / self.hover_rotor_speed_rad_s
+        return GRAVITY_M_S2 * ratio * ratio
 
 
 class Generator(enum.Enum):
@@ -184,17 +192,21 @@ class Generator(enum.Enum):
     SMOOTH = enum.auto()  # SmoothTarget: jerk-limited toward a position or velocity target
     FOLLOW = enum.auto()  # FullStateFollower: offboard full-state setpoints
     ORBIT = enum.auto()  # CircleGenerator: around the orbit's circle (fc/vehicle/orbit.py)
+    ATTITUDE = enum.auto()  # offboard attitude / body-rate setpoints: P_r follows the vehicle
+    ALTITUDE = enum.auto()  # Altitude mode: the smoother on the vertical axis, P_r follows horizontally
 
 
 # Module-level names for the members the step compares (an enum member looked up on its class
 # costs ~0.5 µs in CPython 3.11; the step compares a dozen).
 _INIT, _DISARMED_IN_AIR, _LIFTOFF, _FLYING = State.INIT, State.DISARMED_IN_AIR, State.LIFTOFF, State.FLYING
 _SMOOTH, _FOLLOW, _ORBIT = Generator.SMOOTH, Generator.FOLLOW, Generator.ORBIT
-_G_CLIMB, _G_DESCEND, _G_OFFBOARD, _G_ORBIT, _G_STICKS = (
-    Guidance.CLIMB, Guidance.DESCEND, Guidance.OFFBOARD, Guidance.ORBIT, Guidance.STICKS)
+_ATTITUDE, _ALTITUDE = Generator.ATTITUDE, Generator.ALTITUDE
+_G_CLIMB, _G_DESCEND, _G_OFFBOARD, _G_ORBIT, _G_STICKS, _G_ALTITUDE = (
+    Guidance.CLIMB, Guidance.DESCEND, Guidance.OFFBOARD, Guidance.ORBIT, Guidance.STICKS, Guidance.ALTITUDE)
 _G_MISSION, _G_RETURN = Guidance.MISSION, Guidance.RETURN
 _OFFBOARD, _HOLD = FlightMode.OFFBOARD, FlightMode.HOLD
 _FULL_STATE, _POSITION = SetpointKind.FULL_STATE, SetpointKind.POSITION
+_ATTITUDE_SP, _BODY_RATE_SP = SetpointKind.ATTITUDE, SetpointKind.BODY_RATE
 
 
 class Commander:
@@ -273,6 +285,10 @@ class Commander:
         self._circle = CircleGenerator(config.smoothing)
         self._orbit_target = np.full(3, math.nan)  # the approach's point of the circle
         self._orbit_heading: float | None = None  # the approach's heading (None: held)
+        # Attitude setpoints: the one in force, and the attitude (φ, θ) integrated from body rates.
+        self._attitude_sp: OffboardSetpoint | None = None
+        self._rate_attitude = [0.0, 0.0]
+        self._estimate: Estimate | None = None  # this step's (the attitude generators follow it)
 
     # ================================================================== status
     @property
@@ -449,6 +465,7 @@ class Commander:
     def active_orbit(self) -> Orbit | None:
         """The orbit being flown (Orbit mode), or None."""
         return self._orbit if self._mode is FlightMode.ORBIT else None
+
     def return_to_launch(self, now_us: int, estimate: Estimate) -> tuple[bool, str]:
         """MAV_CMD_NAV_RETURN_TO_LAUNCH (as SET_MODE to Return)."""
         return self._fire(Trigger.RETURN, Request(now_us, estimate, mode=FlightMode.RTL))
@@ -763,7 +780,7 @@ class Commander:
         result as `_general_step` in that state, or a code saying why `_general_step` must run."""
         f, y, tl = self._follow, self._yaw_follow, self._timeline
         return of.offboard_follow_step(
-            now_us, estimate.values, _EST_SLOTS, self._last_position, self._ints, self._floats,
+            now_us, estimate.values, of.EST_SLOTS, self._last_position, self._ints, self._floats,
             tl.times, tl.seqs, tl.rows, tl.state, tl.applied_row,
             f._state, f._corr._axes, f._gains, f._work, f._clock, self._ref_rows,
             y._state, y._corr._axes, y._gains, y._work, y._clock, self._ref_yaw_rows)
@@ -785,6 +802,7 @@ class Commander:
         if self._state is _INIT:
             self._fire(Trigger.INITIALISED, Request(now_us, estimate))
         self._last_position[:] = estimate.position_ned_m
+        self._estimate = estimate
         detections = self._detections
         for check in self._watching:
             if check.trigger in detections and check is not self._failsafe and check.tripped(now_us):
@@ -874,6 +892,7 @@ class Commander:
         ref.velocity_ned_m_s[:] = estimate.velocity_ned_m_s if keep_velocity else 0.0
         ref.accel_ned_m_s2[:] = 0.0
         ref.set_yaw(float(estimate.euler_rad[2]), 0.0, 0.0)
+        ref.set_attitude(ATTITUDE_MODE_POSITION)
         self._ref_time_us = now_us
         self._trans_gen = None
         self._yaw_gen = None
@@ -942,6 +961,9 @@ class Commander:
         if guidance is _G_STICKS:
             self._configure_sticks()
             return
+        if guidance is _G_ALTITUDE:
+            self._configure_altitude()
+            return
         smooth, yaw = self._use_smooth(), self._use_yaw_smooth()
         if guidance is _G_MISSION or guidance is _G_RETURN:
             self._configure_leg(smooth, yaw)
@@ -978,6 +1000,28 @@ class Commander:
         yaw.set_limits(max(shaping.yaw_rate_rad_s, cfg.yaw_rate_max_rad_s), cfg.yaw_accel_max_rad_s2,
                        cfg.yaw_jerk_max_rad_s3)
         self._follow_sticks(self._ref_time_us)
+
+    def _configure_altitude(self) -> None:
+        """Altitude mode: the smoother (MPC_Z_VEL_MAX_UP/DN, MPC_ACC_UP/DOWN_MAX) for the climb
+        rate, the heading smoother for the yaw rate, the sticks' tilt for φ, θ."""
+        cfg, shaping, r = self._cfg, self._cfg.sticks, self._ref
+        if self._trans_gen is not _ALTITUDE:
+            self._smooth.reset(r.position_ned_m, r.velocity_ned_m_s, r.accel_ned_m_s2)
+            self._trans_gen = _ALTITUDE
+        self._smooth.set_limits(
+            [cfg.max_speed_xy_m_s, cfg.max_speed_xy_m_s, shaping.speed_down_m_s],
+            [cfg.max_accel_m_s2, cfg.max_accel_m_s2, cfg.max_accel_z_m_s2], cfg.max_jerk_manual_m_s3,
+            speed_min_m_s=[-cfg.max_speed_xy_m_s, -cfg.max_speed_xy_m_s, -shaping.speed_up_m_s])
+        yaw = self._use_yaw_smooth()
+        yaw.set_limits(max(shaping.yaw_rate_rad_s, cfg.yaw_rate_max_rad_s), cfg.yaw_accel_max_rad_s2,
+                       cfg.yaw_jerk_max_rad_s3)
+        self._follow_altitude_sticks(self._ref_time_us)
+
+    def _follow_altitude_sticks(self, now_us: int) -> None:
+        roll, pitch, v_d, yaw_rate = self._sticks.current(now_us, self._stick_timeout_us).tilt_targets(self._cfg.sticks)
+        self._smooth.set_velocity_target([0.0, 0.0, v_d])
+        self._yaw_smooth.set_velocity_target([yaw_rate])
+        self._rate_attitude[0], self._rate_attitude[1] = roll, pitch
 
     def _follow_sticks(self, now_us: int) -> None:
         """The sticks in force (centred when none are fresh) as velocity targets, PX4's scaling
@@ -1071,6 +1115,9 @@ class Commander:
         blend = cfg.offboard_entry_blend or not self._offboard_entry
         self._offboard_entry = False
         r = self._ref
+        if sp.kind is _ATTITUDE_SP or sp.kind is _BODY_RATE_SP:
+            self._apply_attitude_setpoint(sp)
+            return
         if sp.kind is _FULL_STATE:
             if self._trans_gen is not _FOLLOW:
                 self._follow.reset(r.position_ned_m, r.velocity_ned_m_s, r.accel_ned_m_s2, self._ref_time_us)
@@ -1103,12 +1150,69 @@ class Commander:
             else:  # yaw rate, or neither: PX4 then holds the current heading
                 yaw.set_velocity_target([sp.yaw_rate_rad_s if sp.uses_yaw_rate else 0.0])
 
+    def _apply_attitude_setpoint(self, sp: OffboardSetpoint) -> None:
+        """SET_ATTITUDE_TARGET (fc/vehicle/setpoints.py): the inner loop takes it (Reference mode 1,
+        set each step by `_attitude_step`); the heading goes through the yaw smoother (an attitude's
+        ψ as its target, a body rate's Euler ψ̇ as its speed), as every other heading reference."""
+        previous = self._attitude_sp if self._trans_gen is _ATTITUDE else None
+        self._trans_gen = _ATTITUDE
+        if sp.kind is _BODY_RATE_SP and (previous is None or previous.kind is not _BODY_RATE_SP):
+            # Body rates integrate from the attitude commanded until now, or at entry from the
+            # attitude the vehicle has (the command filter starts there too).
+            if previous is not None:
+                self._rate_attitude[0], self._rate_attitude[1] = self._ref.attitude_setpoint[:2]
+            elif self._estimate is not None:
+                euler = self._estimate.euler_rad
+                self._rate_attitude[0], self._rate_attitude[1] = float(euler[0]), float(euler[1])
+        self._attitude_sp = sp
+        yaw = self._use_yaw_smooth()
+        if sp.kind is _ATTITUDE_SP:
+            yaw.set_position_target([sp.yaw_rad])
+
+    def _attitude_step(self, dt_s: float) -> None:
+        """The reference under an attitude setpoint: P_r, V_r the vehicle's own (so a mode change
+        takes over from where it is), A_r = 0, and (φ, θ, T/m) for the inner loop. Body rates
+        become Euler rates, η̇ = E(η) Ω (Eq. (32a)), integrated from the attitude at entry, each angle kept
+        within the tilt limit (the inner loop tracks Euler angles: no flips)."""
+        sp, est, r = self._attitude_sp, self._estimate, self._ref
+        if est is not None:
+            r.position_ned_m[:] = est.position_ned_m
+            r.velocity_ned_m_s[:] = est.velocity_ned_m_s
+        r.accel_ned_m_s2[:] = 0.0
+        if sp.kind is _ATTITUDE_SP:
+            roll, pitch = float(sp.attitude_euler_rad[0]), float(sp.attitude_euler_rad[1])
+        else:
+            roll, pitch = self._rate_attitude
+            roll_rate, pitch_rate, yaw_rate = euler_rate_matrix(roll, pitch) @ sp.body_rate_rad_s  # Eq. (32a)
+            self._yaw_smooth.set_velocity_target([float(yaw_rate)])
+            limit = self._cfg.max_tilt_rad
+            roll = max(-limit, min(limit, roll + float(roll_rate) * dt_s))
+            pitch = max(-limit, min(limit, pitch + float(pitch_rate) * dt_s))
+            self._rate_attitude[0], self._rate_attitude[1] = roll, pitch
+        r.set_attitude(ATTITUDE_MODE_ATTITUDE, roll, pitch, sp.thrust * self._cfg.thrust_max_per_mass_m_s2)
+
+    def _altitude_step(self, dt_s: float) -> None:
+        """Altitude mode's reference: the smoother's vertical channel, the vehicle's own horizontal
+        position and velocity, and the sticks' tilt (Reference mode 2)."""
+        smooth, est, r = self._smooth, self._estimate, self._ref
+        smooth.step(dt_s)
+        r.position_ned_m[:] = smooth.position
+        r.velocity_ned_m_s[:] = smooth.velocity
+        r.accel_ned_m_s2[:] = smooth.acceleration
+        if est is not None:
+            r.position_ned_m[:2] = est.position_ned_m[:2]
+            r.velocity_ned_m_s[:2] = est.velocity_ned_m_s[:2]
+        r.accel_ned_m_s2[:2] = 0.0
+        r.set_attitude(ATTITUDE_MODE_ALTITUDE, self._rate_attitude[0], self._rate_attitude[1], math.nan)
+
     def _run_generators(self, now_us: int) -> None:
         guidance = self._spec.guidance
         if guidance is _G_OFFBOARD:
             self._apply_offboard(now_us)
         elif guidance is _G_STICKS and self._trans_gen is _SMOOTH and self._yaw_gen is _SMOOTH:
             self._follow_sticks(now_us)
+        elif guidance is _G_ALTITUDE and self._trans_gen is _ALTITUDE and self._yaw_gen is _SMOOTH:
+            self._follow_altitude_sticks(now_us)
         if self._trans_gen is None or self._yaw_gen is None:
             self._configure_mode()
             if self._trans_gen is None or self._yaw_gen is None:  # offboard without a setpoint yet
@@ -1123,6 +1227,10 @@ class Commander:
             if self._yaw_gen is _ORBIT:
                 heading = orbits.circle_heading(self._orbit, theta)
                 ref.set_yaw(heading, rate, accel)
+        elif self._trans_gen is _ATTITUDE:
+            self._attitude_step(dt_s)
+        elif self._trans_gen is _ALTITUDE:
+            self._altitude_step(dt_s)
         else:
             self._smooth.step(dt_s)
             ref.position_ned_m[:] = self._smooth.position
@@ -1135,6 +1243,8 @@ class Commander:
         else:
             self._yaw_smooth.step(dt_s)
             ref.set_yaw(self._yaw_smooth.position[0], self._yaw_smooth.velocity[0], self._yaw_smooth.acceleration[0])
+        if self._trans_gen is not _ATTITUDE and self._trans_gen is not _ALTITUDE and ref.attitude_mode:
+            ref.set_attitude(ATTITUDE_MODE_POSITION)  # (the outer loop takes over again)
         self._ref_time_us = now_us
 
 

@@ -388,6 +388,8 @@ class Guidance(enum.Enum):
     OFFBOARD = "the offboard setpoint stream"
     ORBIT = "to the nearest point of the circle, then around it (fc/vehicle/orbit.py)"
     STICKS = "MANUAL_CONTROL's velocities, PX4's scaling; centred sticks brake and hold (fc/vehicle/sticks.py)"
+    ALTITUDE = ("MANUAL_CONTROL's tilt (MPC_MAN_TILT_MAX), climb rate and yaw rate; the altitude held, the "
+                "horizontal position free (fc/vehicle/sticks.py)")
     MISSION = "the mission's items, one leg at a time (fc/vehicle/navigator.py Mission)"
     RETURN = "climb, fly home, descend, land (fc/vehicle/navigator.py ReturnToLaunch)"
 
@@ -407,6 +409,7 @@ class ModeSpec:
 
 MODES: dict[FlightMode, ModeSpec] = {
     FlightMode.POSCTL: ModeSpec(Guidance.STICKS),
+    FlightMode.ALTCTL: ModeSpec(Guidance.ALTITUDE),
     FlightMode.HOLD: ModeSpec(Guidance.HOLD),
     FlightMode.TAKEOFF: ModeSpec(Guidance.CLIMB, on_ground=Trigger.MODE_CLIMBS, in_air=LandedState.TAKEOFF),
     FlightMode.LAND: ModeSpec(Guidance.DESCEND, arms_on_ground=False, in_air=LandedState.LANDING),

@@ -136,7 +136,7 @@ class ManualControlLoss(FailsafeCheck):
         self.exceptions = config.manual_loss_exceptions
 
     def watches(self, mode: FlightMode) -> bool:
-        if mode in (FlightMode.POSCTL, FlightMode.ORBIT):
+        if mode in (FlightMode.POSCTL, FlightMode.ALTCTL, FlightMode.ORBIT):
             return True
         if mode is FlightMode.HOLD:
             return not self.exceptions & RCL_EXCEPT_HOLD

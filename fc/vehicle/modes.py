@@ -135,6 +135,7 @@ class FlightMode(Enum):
     """The flight modes this FC flies, each one PX4 mode (value = the PX4Mode)."""
 
     POSCTL = PX4Mode.POSCTL
+    ALTCTL = PX4Mode.ALTCTL  # sticks: tilt, climb rate, yaw rate (fc/vehicle/sticks.py)
     HOLD = PX4Mode.AUTO_LOITER
     TAKEOFF = PX4Mode.AUTO_TAKEOFF
     LAND = PX4Mode.AUTO_LAND
@@ -153,7 +154,7 @@ class FlightMode(Enum):
 
     @property
     def display_name(self) -> str:
-        """The name QGC shows: Position, Hold, Takeoff, Land, Offboard, Orbit, Mission, Return."""
+        """The name QGC shows: Position, Altitude, Hold, Takeoff, Land, Offboard, Orbit, Mission, Return."""
         return self.value.display_name
 
     @property

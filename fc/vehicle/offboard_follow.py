@@ -27,6 +27,7 @@ import math
 import numpy as np
 
 from fc.jit import jit, py_hypot
+from fc.state import Estimate
 from fc.vehicle.reference import _T_PENDING, _T_PENDING_NOW, _T_PENDING_SP, _T_BLEND, follower_tick
 from fc.vehicle.setpoints import (
     ROW_BLOCK,
@@ -57,6 +58,8 @@ CF_SIZE = 5
 # Where the estimate's fields are in its bus (passed in: a cached kernel must not hold another
 # module's layout): position, velocity, rotor speeds.
 EST_POSITION, EST_VELOCITY, EST_ROTOR = range(3)
+EST_SLOTS = np.array([Estimate.RECORD.span(f"estimate.{name}").start
+                      for name in ("position_ned_m", "velocity_ned_m_s", "rotor_speed_rad_s")], dtype=np.int64)
 _FULL_STATE = 2.0
 _YAW_ACCEL_MAX_GAP_US = 100_000
 

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from fc.jit import jit
+from sitl_common.rotations import quat_to_euler
 
 MAV_FRAME_LOCAL_NED = 1
 MAV_FRAME_BODY_NED = 8
@@ -78,6 +79,11 @@ class SetpointKind(enum.Enum):
     POSITION = "position"  # p (+ yaw / yaw rate): smoothed toward p
     VELOCITY = "velocity"  # v (+ yaw / yaw rate): smoothed toward v
     FULL_STATE = "full_state"  # p, v, a: followed (extrapolated), see reference.FullStateFollower
+    # SET_ATTITUDE_TARGET (82): the rows of the block hold, instead of p, v, a, the attitude
+    # (φ, θ, ψ; NaN for BODY_RATE), the body rates (p, q, r; NaN where ignored) and
+    # [thrust ∈ [0, 1], 0, 0] (`attitude_euler_rad`, `body_rate_rad_s`, `thrust`).
+    ATTITUDE = "attitude"  # φ, θ, ψ (+ body yaw rate) and thrust → the inner loop, no outer loop
+    BODY_RATE = "body_rate"  # p, q, r and thrust, integrated into an attitude (Commander)
 
 
 _NAN3 = (math.nan, math.nan, math.nan)
@@ -142,6 +148,21 @@ class OffboardSetpoint:
     @property
     def uses_yaw_rate(self) -> bool:
         return math.isfinite(self.yaw_rate_rad_s)
+
+    @property
+    def attitude_euler_rad(self) -> np.ndarray:
+        """ATTITUDE: (φ, θ, ψ) of the setpoint's quaternion, ZYX (block row 0)."""
+        return self.block[0]
+
+    @property
+    def body_rate_rad_s(self) -> np.ndarray:
+        """ATTITUDE, BODY_RATE: the body rates (p, q, r), NaN where ignored (block row 1)."""
+        return self.block[1]
+
+    @property
+    def thrust(self) -> float:
+        """ATTITUDE, BODY_RATE: collective thrust, a fraction of the rotors' maximum, [0, 1]."""
+        return float(self.block[2, 0])
 
 
 def _group(mask: int, bits: tuple[int, int, int], values: tuple[float, float, float], name: str) -> bool:
@@ -222,6 +243,73 @@ def parse_set_position_target_local_ned(msg: Any, vehicle_yaw_rad: float = 0.0) 
     )
 
 
+# SET_ATTITUDE_TARGET type_mask bits (a set bit means ignore, except THRUST_BODY_SET).
+ATT_IGNORE_ROLL_RATE = 1
+ATT_IGNORE_PITCH_RATE = 2
+ATT_IGNORE_YAW_RATE = 4
+ATT_THRUST_BODY_SET = 32
+ATT_IGNORE_THROTTLE = 64
+ATT_IGNORE_ATTITUDE = 128
+MAVSDK_ATTITUDE_MASK = 7  # offboard.set_attitude: body rates ignored
+MAVSDK_ATTITUDE_RATE_MASK = 128  # offboard.set_attitude_rate: attitude ignored
+
+
+def parse_set_attitude_target(msg: Any) -> OffboardSetpoint:
+    """Turn a pymavlink SET_ATTITUDE_TARGET into an ATTITUDE or BODY_RATE setpoint, or raise.
+
+    As PX4's mavlink_receiver (``handle_message_set_attitude_target``): the attitude is used
+    unless bit 128 is set, the body yaw rate then being its yaw feed-forward unless bit 4; with
+    the attitude ignored, the body rates are used if neither roll (1) nor pitch (2) is ignored
+    (an ignored yaw rate is 0). The thrust is ``thrust`` (collective, [0, 1]), or with bit 32
+    ``thrust_body`` (MAVLink 2 extension, body FRD, normalised: only its −z part can be flown by
+    a quadrotor). Refused where PX4 would fly something this FC cannot (or should not): the
+    throttle ignored (PX4 then commands zero thrust: a vehicle in flight would fall), neither
+    attitude nor roll and pitch rates, a thrust outside [0, 1], a sideways ``thrust_body``, a
+    quaternion far from unit length, NaN or ±inf in a used field.
+    """
+    mask = int(msg.type_mask)
+    use_attitude = not (mask & ATT_IGNORE_ATTITUDE)
+    use_rates = not (mask & ATT_IGNORE_ROLL_RATE) and not (mask & ATT_IGNORE_PITCH_RATE)
+    if not use_attitude and not use_rates:
+        raise SetpointError("no attitude and no roll/pitch rates")
+    if mask & ATT_IGNORE_THROTTLE:
+        raise SetpointError("thrust ignored (a setpoint needs thrust)")
+    if mask & ATT_THRUST_BODY_SET:
+        body = [float(v) for v in getattr(msg, "thrust_body", (0.0, 0.0, 0.0))]
+        if not all(math.isfinite(v) for v in body):
+            raise SetpointError("non-finite thrust_body")
+        if abs(body[0]) > 1e-6 or abs(body[1]) > 1e-6:
+            raise SetpointError("thrust_body x/y unsupported (quadrotor)")
+        thrust = -body[2]
+    else:
+        thrust = float(msg.thrust)
+    if not (math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
+        raise SetpointError(f"thrust must be in [0, 1], got {thrust:.3g}")
+    rates = [math.nan] * 3
+    euler = [math.nan] * 3
+    if use_attitude:
+        q = [float(v) for v in msg.q]
+        if not all(math.isfinite(v) for v in q):
+            raise SetpointError("non-finite quaternion")
+        norm = math.sqrt(sum(v * v for v in q))
+        if abs(norm - 1.0) > 0.05:
+            raise SetpointError(f"quaternion not unit length ({norm:.3g})")
+        euler = quat_to_euler(np.array(q) / norm).tolist()
+        if not mask & ATT_IGNORE_YAW_RATE:
+            rates[2] = float(msg.body_yaw_rate)
+        kind = SetpointKind.ATTITUDE
+    else:
+        rates = [float(msg.body_roll_rate), float(msg.body_pitch_rate),
+                 0.0 if mask & ATT_IGNORE_YAW_RATE else float(msg.body_yaw_rate)]
+        kind = SetpointKind.BODY_RATE
+    used = rates if kind is SetpointKind.BODY_RATE else rates[2:] if not mask & ATT_IGNORE_YAW_RATE else []
+    if not all(math.isfinite(v) for v in used):
+        raise SetpointError("non-finite body rate")
+    block = np.array([euler, rates, [thrust, 0.0, 0.0]], dtype=float)
+    return OffboardSetpoint.from_block(kind, block, euler[2], rates[2], mask, MAV_FRAME_BODY_NED,
+                                       int(msg.time_boot_ms))
+
+
 def apply_time_us(time_boot_ms: int, now_us: int, scripted: bool) -> int:
     """When a received setpoint applies: in a scripted session its ``time_boot_ms`` is the FC time
     it is meant for (deterministic replay, independent of transport delay); otherwise on receipt."""
@@ -237,7 +325,8 @@ class TimedSetpoint:
 
 # A setpoint as one float64 row of the timeline (what the compiled follow step reads):
 # kind code, p, v, a, yaw, yaw rate, type_mask, frame, time_boot_ms.
-KIND_CODES = {SetpointKind.POSITION: 0, SetpointKind.VELOCITY: 1, SetpointKind.FULL_STATE: 2}
+KIND_CODES = {SetpointKind.POSITION: 0, SetpointKind.VELOCITY: 1, SetpointKind.FULL_STATE: 2,
+              SetpointKind.ATTITUDE: 3, SetpointKind.BODY_RATE: 4}
 _KINDS_BY_CODE = {code: kind for kind, code in KIND_CODES.items()}
 ROW_KIND, ROW_BLOCK, ROW_YAW, ROW_YAW_RATE, ROW_MASK, ROW_FRAME, ROW_TIME_BOOT_MS = 0, 1, 10, 11, 12, 13, 14
 ROW_WIDTH = 15

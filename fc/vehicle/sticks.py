@@ -11,6 +11,13 @@ Sticks.cpp, StickYaw.cpp, FlightTaskManualAltitude.cpp, lib/mathlib expo_deadzon
   (x − sign(x)·dz)/(1 − dz) beyond ±dz and 0 within, expo(x, e) = (1 − e)·x + e·x³, with
   dz = MPC_HOLD_DZ and e = MPC_XY_MAN_EXPO (roll, pitch), MPC_Z_MAN_EXPO (throttle),
   MPC_YAW_EXPO (yaw).
+* Altitude mode (FlightTaskManualAltitude with StickTiltXY): the horizontal stick vector (expo,
+  deadzone, its length limited to 1) times g·tan(MPC_MAN_TILT_MAX) is a horizontal acceleration
+  in the heading frame, i.e. a tilt of up to MPC_MAN_TILT_MAX at full deflection; the throttle
+  and yaw sticks are Position mode's climb rate and heading rate; the altitude is held when the
+  throttle is centred, the horizontal position is not controlled (the vehicle drifts with the
+  wind, as PX4's Altitude mode does). Here the tilt is the cascade's attitude setpoint
+  (Reference.attitude_mode 2: the outer loop keeps only its vertical channel).
 * Position mode: the horizontal stick vector (its length limited to 1) in the heading frame
   times MPC_VEL_MANUAL is the velocity PX4 settles at (its acceleration-based stick mapping
   MPC_POS_MODE 4 drags toward exactly that speed; the older smoothed-velocity one, 3, commands
@@ -50,6 +57,7 @@ class StickShaping:
     speed_up_m_s: float = 3.0  # MPC_Z_VEL_MAX_UP
     speed_down_m_s: float = 1.5  # MPC_Z_VEL_MAX_DN
     yaw_rate_rad_s: float = math.radians(150.0)  # MPC_MAN_Y_MAX
+    tilt_max_rad: float = math.radians(35.0)  # MPC_MAN_TILT_MAX (Altitude mode)
 
 
 def deadzone(x: float, dz: float) -> float:
@@ -89,21 +97,42 @@ class Sticks:
         throttle = 0.0 if z == INT16_MAX else 2.0 * max(0.0, min(1.0, z / 1000.0)) - 1.0
         return cls(_axis(x), _axis(y), throttle, _axis(r))
 
-    def velocity_targets(self, shaping: StickShaping, heading_rad: float) -> tuple[tuple[float, float, float], float]:
-        """(v_N, v_E, v_D) [m/s] and the heading rate [rad/s] Position mode makes of these
-        sticks at this heading (module docstring)."""
-        s = shaping
+    def _horizontal(self, s: StickShaping) -> tuple[float, float]:
         forward = expo_deadzone(self.pitch, s.xy_expo, s.deadzone)
         right = expo_deadzone(self.roll, s.xy_expo, s.deadzone)
         length = math.hypot(forward, right)
         if length > 1.0:  # Sticks::limitStickUnitLengthXY
             forward, right = forward / length, right / length
+        return forward, right
+
+    def _vertical_and_yaw(self, s: StickShaping) -> tuple[float, float]:
+        up = expo_deadzone(self.throttle, s.z_expo, s.deadzone)
+        v_d = -up * (s.speed_up_m_s if up > 0.0 else s.speed_down_m_s)
+        return v_d, expo_deadzone(self.yaw, s.yaw_expo, s.deadzone) * s.yaw_rate_rad_s
+
+    def tilt_targets(self, shaping: StickShaping, gravity_m_s2: float = 9.81) -> tuple[float, float, float, float]:
+        """(φ, θ) [rad], v_D [m/s] and the heading rate [rad/s] Altitude mode makes of these sticks
+        (module docstring): the acceleration a = stick·g·tan(tilt_max) (forward, right) held with
+        the weight's thrust gives θ = atan2(−a_fwd, g), φ = atan2(a_right, √(a_fwd² + g²)), so the
+        tilt at full deflection is MPC_MAN_TILT_MAX (`shaping.tilt_max_rad`)."""
+        forward, right = self._horizontal(shaping)
+        scale = gravity_m_s2 * math.tan(shaping.tilt_max_rad)
+        a_fwd, a_right = forward * scale, right * scale
+        pitch = math.atan2(-a_fwd, gravity_m_s2)
+        roll = math.atan2(a_right, math.hypot(a_fwd, gravity_m_s2))
+        v_d, yaw_rate = self._vertical_and_yaw(shaping)
+        return roll, pitch, v_d, yaw_rate
+
+    def velocity_targets(self, shaping: StickShaping, heading_rad: float) -> tuple[tuple[float, float, float], float]:
+        """(v_N, v_E, v_D) [m/s] and the heading rate [rad/s] Position mode makes of these
+        sticks at this heading (module docstring)."""
+        s = shaping
+        forward, right = self._horizontal(s)
         c, sn = math.cos(heading_rad), math.sin(heading_rad)
         v_n = (c * forward - sn * right) * s.speed_xy_m_s
         v_e = (sn * forward + c * right) * s.speed_xy_m_s
-        up = expo_deadzone(self.throttle, s.z_expo, s.deadzone)
-        v_d = -up * (s.speed_up_m_s if up > 0.0 else s.speed_down_m_s)
-        return (v_n, v_e, v_d), expo_deadzone(self.yaw, s.yaw_expo, s.deadzone) * s.yaw_rate_rad_s
+        v_d, yaw_rate = self._vertical_and_yaw(s)
+        return (v_n, v_e, v_d), yaw_rate
 
 
 CENTRED = Sticks()

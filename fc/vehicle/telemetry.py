@@ -20,6 +20,7 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -30,6 +31,9 @@ from sitl_common.mavlink_frames import FrameEncoder, MessageLayout
 from sitl_common.mavlink_io import mavlink
 from sitl_common.sim_protocol import FC_COMPONENT_ID, SYSTEM_ID
 
+if TYPE_CHECKING:
+    from fc.vehicle.orbit import Orbit
+
 UINT16_UNKNOWN = 65535
 INT16_UNKNOWN = 32767
 _M = mavlink
@@ -37,7 +41,7 @@ _M = mavlink
 # ------------------------------------------------------------------------------------ identity
 
 # AUTOPILOT_VERSION.capabilities: what this FC honours. PX4 (mavlink_main.cpp
-# send_autopilot_capabilities) also sets MISSION_FLOAT, PARAM_FLOAT, FTP, SET_ATTITUDE_TARGET,
+# send_autopilot_capabilities) also sets MISSION_FLOAT, PARAM_FLOAT, FTP,
 # SET_ACTUATOR_TARGET, FLIGHT_TERMINATION: not honoured here, so not claimed. FTP in
 # particular must stay off: QGC and MAVProxy would try to download parameters over MAVLink FTP.
 # PARAM_FLOAT is left off too: some tools read it as "C-cast encoding" (it predates the
@@ -49,6 +53,7 @@ CAPABILITIES = (
     | _M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
     | _M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
     | _M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | _M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
     | _M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     | _M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
     | _M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
@@ -192,6 +197,7 @@ class VehicleStatus:
     load_permille: int = 0  # FC CPU load, SYS_STATUS.load
     booting: bool = False  # no sensor data received yet
     mission: tuple[int, int, int] = (0, 0, _M.MISSION_STATE_NO_MISSION)  # MISSION_CURRENT seq, total, state
+    orbit: Orbit | None = None  # the circle flown while in Orbit mode (ORBIT_EXECUTION_STATUS)
 
 
 def _time_boot_ms(time_us: int) -> int:
@@ -449,6 +455,20 @@ def mission_current(status: VehicleStatus) -> mavlink.MAVLink_mission_current_me
     return mission_current_message(*status.mission)
 
 
+def orbit_execution_status(status: VehicleStatus) -> mavlink.MAVLink_orbit_execution_status_message | None:
+    """ORBIT_EXECUTION_STATUS while an orbit is flown (PX4 streams it then only): the radius signed
+    as MAVLink has it (> 0 clockwise), the centre in MAV_FRAME_GLOBAL as PX4's orbit task reports
+    it (x, y: latitude, longitude in 1e-7 degrees; z: altitude AMSL, m). None otherwise or
+    without a global origin."""
+    orbit = status.orbit
+    if orbit is None or status.origin is None:
+        return None
+    lat, lon, alt = status.origin.geodetic_from_ned(orbit.centre_ned_m)
+    return _M.MAVLink_orbit_execution_status_message(
+        int(status.time_us), math.copysign(orbit.radius_m, orbit.speed_m_s), _M.MAV_FRAME_GLOBAL,
+        _deg_e7(lat), _deg_e7(lon), float(alt))
+
+
 # ------------------------------------------------------------------------------------ dispatch
 
 Builder = Callable[[VehicleStatus, VehicleIdentity], "mavlink.MAVLink_message | None"]
@@ -467,6 +487,7 @@ BUILDERS: Mapping[int, Builder] = {
     _M.MAVLINK_MSG_ID_VFR_HUD: lambda s, i: vfr_hud(s),
     _M.MAVLINK_MSG_ID_BATTERY_STATUS: lambda s, i: battery_status(s),
     _M.MAVLINK_MSG_ID_MISSION_CURRENT: lambda s, i: mission_current(s),
+    _M.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS: lambda s, i: orbit_execution_status(s),
 }
 SUPPORTED_MESSAGES: frozenset[int] = frozenset(BUILDERS)
 
@@ -510,6 +531,7 @@ NORMAL_PROFILE = StreamProfile("normal", {
     _M.MAVLINK_MSG_ID_HOME_POSITION: _hz(0.5),
     _M.MAVLINK_MSG_ID_BATTERY_STATUS: _hz(0.5),
     _M.MAVLINK_MSG_ID_MISSION_CURRENT: _hz(1.0),
+    _M.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS: _hz(2.0),
 })
 ONBOARD_PROFILE = StreamProfile("onboard", {
     _M.MAVLINK_MSG_ID_HEARTBEAT: _hz(1.0),
@@ -524,6 +546,7 @@ ONBOARD_PROFILE = StreamProfile("onboard", {
     _M.MAVLINK_MSG_ID_HOME_POSITION: _hz(0.5),
     _M.MAVLINK_MSG_ID_BATTERY_STATUS: _hz(0.5),
     _M.MAVLINK_MSG_ID_MISSION_CURRENT: _hz(1.0),
+    _M.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS: _hz(5.0),
 })
 
 # Commands that ask for one message, from before MAV_CMD_REQUEST_MESSAGE (PX4 maps them the

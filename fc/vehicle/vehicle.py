@@ -56,6 +56,7 @@ from fc.vehicle.setpoints import (
     SetpointError,
     SetpointKind,
     apply_time_us,
+    parse_set_attitude_target,
     parse_set_position_target_local_ned,
 )
 from fc.vehicle.telemetry import (
@@ -119,7 +120,9 @@ def commander_config(params: ParameterStore, hover_rotor_speed_rad_s: float, scr
         sticks=StickShaping(
             deadzone=g("MPC_HOLD_DZ"), xy_expo=g("MPC_XY_MAN_EXPO"), z_expo=g("MPC_Z_MAN_EXPO"),
             yaw_expo=g("MPC_YAW_EXPO"), speed_xy_m_s=g("MPC_VEL_MANUAL"), speed_up_m_s=g("MPC_Z_VEL_MAX_UP"),
-            speed_down_m_s=g("MPC_Z_VEL_MAX_DN"), yaw_rate_rad_s=math.radians(g("MPC_MAN_Y_MAX"))),
+            speed_down_m_s=g("MPC_Z_VEL_MAX_DN"), yaw_rate_rad_s=math.radians(g("MPC_MAN_Y_MAX")),
+            tilt_max_rad=math.radians(min(g("MPC_MAN_TILT_MAX"), g("FC_TILT_MAX")))),
+        max_tilt_rad=math.radians(g("FC_TILT_MAX")),
         max_jerk_manual_m_s3=g("MPC_JERK_MAX"), manual_loss_timeout_s=g("COM_RC_LOSS_T"),
         manual_loss_mode=MANUAL_LOSS_ACTIONS.get(int(g("NAV_RCL_ACT")), FlightMode.HOLD),
         manual_loss_exceptions=int(g("COM_RCL_EXCEPT")),
@@ -151,7 +154,8 @@ _COMMANDER_PARAMS = frozenset({
     "MC_ORBIT_RAD_MAX", "MC_ORBIT_YAW_MOD", "MPC_HOLD_DZ", "MPC_XY_MAN_EXPO", "MPC_Z_MAN_EXPO", "MPC_YAW_EXPO",
     "MPC_VEL_MANUAL", "MPC_MAN_Y_MAX", "MPC_JERK_MAX", "COM_RC_LOSS_T", "NAV_RCL_ACT", "COM_RCL_EXCEPT",
     "NAV_ACC_RAD", "NAV_MC_ALT_RAD", "MIS_YAW_ERR", "RTL_RETURN_ALT", "RTL_DESCEND_ALT", "RTL_LAND_DELAY",
-    "GF_ACTION", "GF_MAX_HOR_DIST", "GF_MAX_VER_DIST", "NAV_DLL_ACT", "COM_DL_LOSS_T",
+    "GF_ACTION", "GF_MAX_HOR_DIST", "GF_MAX_VER_DIST", "NAV_DLL_ACT", "COM_DL_LOSS_T", "MPC_MAN_TILT_MAX",
+    "FC_TILT_MAX",
 })
 
 
@@ -174,6 +178,9 @@ class Vehicle:
         self.session_horizon_us: int | None = None
         # Asked before every arming: a reason to refuse it (the FC's controller self-check), or None.
         self.arm_check: Callable[[], str | None] | None = None
+        # Asked for each attitude setpoint and before Altitude mode: why the controller flying
+        # cannot take one (a controller with a position interface only), or None.
+        self.attitude_setpoint_refusal: Callable[[], str | None] | None = None
         self.crashed = False
         # No plant datagram for a while (fc/app.py): reported in the heartbeat, arming refused.
         self.simulator_lost = False
@@ -344,6 +351,7 @@ class Vehicle:
             s.gps = GpsReport(est.last_gps_us, est.gps_fix_type, est.lat_deg, est.lon_deg, est.alt_amsl_m)
         s.throttle_pct = 100.0 * sum(out.controls.tolist()) / 4.0 if out.armed else 0.0
         s.mission = self.mission_progress()
+        s.orbit = c.active_orbit
         return s
 
     # ------------------------------------------------------------------ telemetry
@@ -432,6 +440,11 @@ class Vehicle:
                 return []
             self._setpoint(msg, now_us)
             return []
+        if kind == "SET_ATTITUDE_TARGET":
+            if msg.target_system not in (0, SYSTEM_ID) or msg.target_component not in (0, FC_COMPONENT_ID):
+                return []
+            self._attitude_setpoint(msg, now_us)
+            return []
         if kind in MissionProtocol.HANDLED:
             return self.mission.handle(msg, (link, sender))
         if kind == "MANUAL_CONTROL":
@@ -467,6 +480,11 @@ class Vehicle:
         if isinstance(mode, str):
             self._event("warning", mode)
             return False, mode
+        if mode is FlightMode.ALTCTL and self.attitude_setpoint_refusal is not None:
+            refusal = self.attitude_setpoint_refusal()
+            if refusal is not None:  # (Altitude mode flies an attitude setpoint: fc/vehicle/sticks.py)
+                self._event("warning", f"Altitude mode refused: {refusal}")
+                return False, f"Altitude mode refused: {refusal}"
         ok, reason = self.commander.set_mode(mode, now_us, self.estimator.estimate)
         if not ok:
             self._event("warning", reason)
@@ -475,6 +493,20 @@ class Vehicle:
     def _setpoint(self, msg, now_us: int) -> None:
         try:
             setpoint = parse_set_position_target_local_ned(msg, float(self.estimator.estimate.euler_rad[2]))
+        except SetpointError as exc:
+            self._setpoint_refused(str(exc), now_us)
+            return
+        self._queue_setpoint(setpoint, msg.time_boot_ms, now_us)
+
+    def _attitude_setpoint(self, msg, now_us: int) -> None:
+        """SET_ATTITUDE_TARGET into the same timeline as position setpoints (the same offboard
+        stream, freshness and loss failsafe), if the controller flying takes attitude setpoints."""
+        refusal = self.attitude_setpoint_refusal() if self.attitude_setpoint_refusal is not None else None
+        if refusal is not None:
+            self._setpoint_refused(refusal, now_us)
+            return
+        try:
+            setpoint = parse_set_attitude_target(msg)
         except SetpointError as exc:
             self._setpoint_refused(str(exc), now_us)
             return

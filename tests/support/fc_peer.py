@@ -95,6 +95,17 @@ class GcsPeer(GroundLink):
             yaw, values["yaw_rate"]))
 
 
+    def attitude_target(self, roll: float, pitch: float, yaw: float, thrust: float, type_mask: int = 7,
+                        rates: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        """SET_ATTITUDE_TARGET from ZYX Euler angles (rad); default mask 7 = MAVSDK's set_attitude
+        (body rates ignored), 128 = its set_attitude_rate (attitude ignored)."""
+        from sitl_common.rotations import euler_to_quat
+
+        q = euler_to_quat(roll, pitch, yaw)
+        self.send(mavlink.MAVLink_set_attitude_target_message(
+            max(self.fc_time_ms, 0), SYSTEM_ID, FC_COMPONENT_ID, type_mask, [float(v) for v in q], *rates, thrust))
+
+
 class SetpointStream:
     """Stream SET_POSITION_TARGET_LOCAL_NED position setpoints every `period_ms` of FC time
     (MAVSDK streams at 20 Hz; in lockstep a wall-clock rate would mean a machine-dependent
