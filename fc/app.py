@@ -300,10 +300,12 @@ class FlightController:
         code = int(self.params.get("FC_CONTROLLER"))
         previous = self.guard
         self.compiled_law = cascade
+        self._flying_class = None  # (the paper's cascade)
         if code < 2:
             self.guard = None
             return cascade
         cls = self.choice.cls if code == self.choice.code and not self.choice.builtin else builtin_classes()[code]
+        self._flying_class = cls
         setup = self._controller_setup(cascade)
         if cls.compiled:  # a built-in baseline: trusted as the paper's laws are (no guard)
             self.guard = None
@@ -368,10 +370,10 @@ class FlightController:
         """Why the controller flying cannot take an attitude setpoint (None: it can). The paper's
         cascade takes them (Reference.attitude_mode); another controller says so with
         `attitude_setpoints = True`; a failed one has been replaced by the cascade."""
-        guard = self.guard
-        if guard is None or guard.failed or getattr(type(guard.controller), "attitude_setpoints", False):
+        cls = self._flying_class
+        if cls is None or (self.guard is not None and self.guard.failed) or getattr(cls, "attitude_setpoints", False):
             return None
-        return f"controller {guard.name} takes position setpoints only"
+        return f"controller {cls.name or cls.__name__} takes position setpoints only"
 
     def _log_controller(self, time_us: int, values: np.ndarray) -> None:
         """A guarded controller's declared diagnostics, on /fc/controller each step it flies."""
