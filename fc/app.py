@@ -42,6 +42,7 @@ from fc.log import OUTPUT_CODES, SIGNALS, FcLog, message_fields
 from fc.params.store import ParameterStore
 from fc.quadrotor.cascade import DIAGNOSTICS, Cascade
 from fc.state import Estimate, Reference
+from fc.vehicle.sensor_checks import RawSlots
 from fc.vehicle.telemetry import TELEMETRY_COMMANDS
 from fc.vehicle.vehicle import Vehicle, commander_config
 from sitl_common.airframe import BEBOP2, Airframe
@@ -50,7 +51,8 @@ from sitl_common.mavlink_io import LOOPBACK, mavlink, parse_datagram, statustext
 from sitl_common.rate_limit import LeadingClock, NoticeLimiter
 from sitl_common.records import Bus
 from sitl_common.signing import SigningError, SigningPolicy, SigningStore, is_signing_off, read_key_file, sign_frame
-from sitl_common.sim_protocol import FC_CMD_SCRIPT_HOLD, FC_COMPONENT_ID, PLANT_COMMANDS, PLANT_COMPONENT_ID, SYSTEM_ID
+from sitl_common.sim_protocol import (FC_CMD_SCRIPT_HOLD, FC_COMPONENT_ID, HIL_SENSOR, ODOMETRY, PLANT_COMMANDS,
+                                     PLANT_COMPONENT_ID, SYSTEM_ID)
 
 WALL_HEARTBEAT_S = 1.0  # heartbeats keep flowing in wall time while the clock is held
 # Busy-polling: at most this many steps run back to back before the GCS sockets are served
@@ -212,6 +214,7 @@ class FlightController:
         self.vehicle: Vehicle | None = None
         self._start_session()
         self.plant = PlantLink(config.plant_address, self.estimator, SYSTEM_ID, FC_COMPONENT_ID)
+        self._attach_sensor_slots()
         self.selector = selectors.DefaultSelector()
         self.selector.register(self.plant.endpoint.sock, selectors.EVENT_READ, "plant")
         for name, port in self.ports.items():
@@ -270,6 +273,8 @@ class FlightController:
                                tuple(self.ports), Reference(values[n_est:n_est + n_ref]))
         self.vehicle.arm_check = self._controller_arm_check
         self.vehicle.attitude_setpoint_refusal = self._attitude_setpoint_refusal
+        if getattr(self, "plant", None) is not None:
+            self._attach_sensor_slots()
         if previous is not None:
             self.params.on_change.remove(previous._on_param_change)
             self.vehicle.mission = previous.mission
@@ -351,6 +356,15 @@ class FlightController:
             return guard.construction_error
         return self_check(type(guard.controller), guard.controller.setup, self.estimator.estimate,
                           self._controller_budget_s())
+
+    def _attach_sensor_slots(self) -> None:
+        """Show the vehicle's sensor checks where the plant link's decoder keeps the magnetometer
+        and the odometry as received (fc/vehicle/sensor_checks.py)."""
+        d = self.plant._decoder
+        sensor, odometry = d.bases[0], d.bases[1]  # (plant_link._KINDS: HIL_SENSOR, ODOMETRY first)
+        self.vehicle.sensor_checks.raw = RawSlots(
+            d.values, sensor + HIL_SENSOR.slot("xmag"), odometry + ODOMETRY.slot("x"), odometry + ODOMETRY.slot("q"),
+            odometry + ODOMETRY.slot("vx"), odometry + ODOMETRY.slot("rollspeed"))
 
     def _controller_arm_check(self) -> str | None:
         """Before arming: a failed controller is given its next flight if it passes the check."""
@@ -705,7 +719,8 @@ class FlightController:
         codec.total_packets_received += known
         codec.total_bytes_received += len(data)
         est = self.estimator.estimate
-        est.time_us = est.last_imu_us = t
+        est.time_us = t
+        self.estimator.note_fields(t, int(plant._result[5]))  # (_R_FIELDS: which HIL_SENSOR parts were new)
         if carried & 1:
             est.last_odometry_us = t
         if carried & 2:

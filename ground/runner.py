@@ -91,7 +91,9 @@ def run_scenario(scenario: Scenario, controller: str, run_dir: Path, *, duration
                 "initial_error_ned_m": list(scenario.initial.error_ned_m), "source": scenario.source,
                 **({"plant": scenario.plant} if scenario.plant else {}),
                 **({"control_rate_hz": scenario.control_rate_hz} if scenario.control_period_us != 2000 else {}),
-                **({"imu_noise_multiple": scenario.imu_noise_multiple} if scenario.imu_noise_multiple else {})}
+                **({"imu_noise_multiple": scenario.imu_noise_multiple} if scenario.imu_noise_multiple else {}),
+                **({"sensor_faults": [dataclasses.asdict(f) for f in scenario.sensor_faults]}
+                   if scenario.sensor_faults else {})}
     (run_dir / "run.json").write_text(json.dumps(run_info, indent=2))
     wall0 = time.monotonic()
     endpoint = UdpEndpoint(LOOPBACK, 0)  # the FC's GCS link sends here from its start
@@ -125,7 +127,8 @@ def run_scenario(scenario: Scenario, controller: str, run_dir: Path, *, duration
         faults = tuple(TimedFault(f.time_s, f.rotor, f.effectiveness) for f in scenario.faults if f.time_s < duration)
         stack.wait_ready(options.ready_timeout_s)
         link.connect(timeout_s=60.0)
-        session.start(faults)
+        sensor_faults = tuple(f for f in scenario.sensor_faults if f.time_s < duration)
+        session.start(faults, sensor_faults)
         report = session.run(finished=lambda: stack.plant.proc.poll() is not None
                              or (cancel is not None and cancel.is_set()))
         if cancel is not None and cancel.is_set():

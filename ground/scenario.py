@@ -16,6 +16,9 @@
     axis = "north"; start_s = 8.0; duration_s = 12.0; peak_m_s = 6.0
     [[faults]]                             # sent over MAVLink with their effect time
     time_s = 10.0; rotor = 1; effectiveness = 0.5
+    [[sensor_faults]]                      # PX4's failure units and types (docs/sensor-faults.md)
+    time_s = 12.0; unit = "gyro"; type = "stuck"   # unit: gyro accel mag baro gps vio; type: ok off
+                                           # stuck garbage wrong slow delayed intermittent; instance = 0
     [fc_params]                            # any FC parameter (docs/parameters.md)
     FC_ALLOC = 0
     [plant.sensors.imu]                    # any plant setting (plant_sitl/config.py) but start,
@@ -27,7 +30,7 @@
 
 A scenario may extend another and say only what differs (`extends = "scenario3"`: a shipped name,
 or a path relative to the file). Tables merge key by key, recursively; arrays (gusts, faults,
-controllers) and values replace the base's; `name` is never inherited (it defaults to the file's
+sensor_faults, controllers) and values replace the base's; `name` is never inherited (it defaults to the file's
 stem). `[paper]` goes by controller: the scenario's own entry for a controller replaces the base's,
 and the base's entries for controllers the scenario does not fly are dropped (the paper's
 numbers belong to the controllers it reported them for); an empty `[paper]` drops them all.
@@ -70,6 +73,35 @@ class Fault:
 
 
 @dataclass(frozen=True)
+class SensorFault:
+    """A sensor fault at a time: MAVLink's failure unit and type by name (plant_sitl/sensors/faults.py)."""
+
+    time_s: float
+    unit: str  # gyro, accel, mag, baro, gps, vio
+    type: str  # ok, off, stuck, garbage, wrong, slow, delayed, intermittent
+    instance: int = 0  # 0 = all, 1 = the one
+
+    def __post_init__(self) -> None:
+        from plant_sitl.sensors.faults import TYPE_BY_NAME, UNIT_BY_NAME
+
+        if self.unit not in UNIT_BY_NAME:
+            raise ValueError(f"sensor fault unit must be one of {', '.join(UNIT_BY_NAME)}, got {self.unit!r}")
+        if self.type not in TYPE_BY_NAME:
+            raise ValueError(f"sensor fault type must be one of {', '.join(TYPE_BY_NAME)}, got {self.type!r}")
+        if not (isinstance(self.instance, int) and self.instance in (0, 1)):
+            raise ValueError(f"sensor fault instance must be 0 (all) or 1, got {self.instance!r}")
+        if not (math.isfinite(self.time_s) and self.time_s > 0.0):
+            raise ValueError(f"sensor fault time must be > 0 s, got {self.time_s}")
+
+    @property
+    def command_params(self) -> tuple[float, float, float, float]:
+        """SIM_CMD_SENSOR_FAULT's param1..4: unit, type, instance, effect time."""
+        from plant_sitl.sensors.faults import TYPE_BY_NAME, UNIT_BY_NAME
+
+        return float(UNIT_BY_NAME[self.unit]), float(TYPE_BY_NAME[self.type]), float(self.instance), self.time_s
+
+
+@dataclass(frozen=True)
 class Gust:
     axis: str
     start_s: float
@@ -93,6 +125,7 @@ class Scenario:
     uncertainty: UncertaintyFactors = field(default_factory=UncertaintyFactors)
     gusts: tuple[Gust, ...] = ()
     faults: tuple[Fault, ...] = ()
+    sensor_faults: tuple[SensorFault, ...] = ()
     fc_params: dict[str, float] = field(default_factory=dict)
     plant: dict[str, Any] = field(default_factory=dict)  # plant config tables (validated at load)
     paper: dict[str, Any] = field(default_factory=dict)

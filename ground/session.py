@@ -22,7 +22,7 @@ from ground.log import REFERENCE, GroundLog
 from ground.trajectories import ROW_WIDTH, Trajectory, sample_rows
 from sitl_common.mavlink_frames import FrameEncoder, MessageLayout, pack_message
 from sitl_common.mavlink_io import mavlink
-from sitl_common.sim_protocol import FC_CMD_SCRIPT_HOLD, FC_COMPONENT_ID, SIM_CMD_ROTOR_EFFECTIVENESS, SYSTEM_ID
+from sitl_common.sim_protocol import FC_CMD_SCRIPT_HOLD, FC_COMPONENT_ID, SIM_CMD_ROTOR_EFFECTIVENESS, SIM_CMD_SENSOR_FAULT, SYSTEM_ID
 
 assert REFERENCE.slots == ROW_WIDTH  # a trajectory row is one /ground/reference record
 
@@ -175,8 +175,9 @@ class ScriptedSession:
             raise RuntimeError(f"the FC refused the script horizon {ms} ms (result {ack.result})")
         self._horizon_ms = ms
 
-    def start(self, faults: tuple[TimedFault, ...] = (), arm_timeout_s: float = 20.0) -> None:
-        """Everything at t = 0, while the clock is held before the first step."""
+    def start(self, faults: tuple[TimedFault, ...] = (), sensor_faults: tuple = (), arm_timeout_s: float = 20.0) -> None:
+        """Everything at t = 0, while the clock is held before the first step. `sensor_faults`:
+        ground.scenario.SensorFault entries (SIM_CMD_SENSOR_FAULT with their effect time)."""
         link = self.link
         self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20_000)
         self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, 20_000)
@@ -198,6 +199,10 @@ class ScriptedSession:
             ack = self._command(SIM_CMD_ROTOR_EFFECTIVENESS, fault.rotor, fault.effectiveness, fault.time_s, at_s=0.0)
             if ack.result != mavlink.MAV_RESULT_ACCEPTED:
                 raise RuntimeError(f"the plant refused the fault {fault} (result {ack.result})")
+        for sensor_fault in sensor_faults:
+            ack = self._command(SIM_CMD_SENSOR_FAULT, *sensor_fault.command_params, at_s=0.0)
+            if ack.result != mavlink.MAV_RESULT_ACCEPTED:
+                raise RuntimeError(f"the plant refused the sensor fault {sensor_fault} (result {ack.result})")
         self._hold_until(min(self.chunk_s, self.duration_s))
 
     def run(self, finished: Callable[[], bool] | None = None) -> SessionReport:

@@ -37,7 +37,7 @@ from plant_sitl.config import LogConfig
 from plant_sitl.bridge.mavlink_bridge import SENSOR_MESSAGES, SENSOR_SOURCES, SOURCE_SIZE
 from plant_sitl.physics.dynamics import BD_SPECIFIC_FORCE, BREAKDOWN_SIZE
 from plant_sitl.physics.jit import jit
-from plant_sitl.simulator import AppliedEvent, Simulator
+from plant_sitl.simulator import AppliedEvent, SensorFaultEvent, Simulator
 from sitl_common import foxglove_schemas as fox
 from sitl_common import rotations
 from sitl_common.config_io import to_dict
@@ -326,9 +326,11 @@ class PlantLog:
 
     def event(self, applied: AppliedEvent) -> None:
         e = applied.event
-        self.mcap.write(self._events, round(applied.time_s * 1e9), {
-            "t_s": applied.time_s, "kind": type(e).__name__, "description": e.describe(), "event": to_dict(e),
-        })
+        record = {"t_s": applied.time_s, "kind": type(e).__name__, "description": e.describe(), "event": to_dict(e)}
+        if isinstance(e, SensorFaultEvent):  # names beside the MAVLink numbers, and what is in force now
+            record["sensor_fault"] = {"unit": e.unit_name, "type": e.kind.name, "instance": e.instance,
+                                      "in_force": self.sim.sensor_faults.in_force()}
+        self.mcap.write(self._events, round(applied.time_s * 1e9), record)
 
     def notice(self, level: str, text: str) -> None:
         t_ns = self._time_ns()

@@ -26,6 +26,7 @@ from plant_sitl.physics.jit import jit
 from plant_sitl.physics.model import QuadrotorModel
 from plant_sitl.physics.wind import GustConfig, WindModel
 from plant_sitl.sensors import SensorReadings, SensorSuite
+from plant_sitl.sensors.faults import UNIT_NAMES, FailureType, FailureUnit, SensorFaults, fault_effect
 from plant_sitl.sensors.models import TRUTH_SIZE, TRUTH_SPECIFIC_FORCE, TRUTH_TIME
 from sitl_common.sim_protocol import control_to_rotor_speed
 
@@ -77,12 +78,28 @@ class GustEvent:
 
 
 @dataclass(frozen=True)
+class SensorFaultEvent:
+    """A sensor fault set or cleared (plant_sitl/sensors/faults.py); instance 0 = all, 1 = the one."""
+
+    unit: FailureUnit
+    kind: FailureType
+    instance: int = 0
+
+    def describe(self) -> str:
+        return fault_effect(self.unit, self.kind)
+
+    @property
+    def unit_name(self) -> str:
+        return UNIT_NAMES[self.unit]
+
+
+@dataclass(frozen=True)
 class ResetEvent:
     def describe(self) -> str:
         return "reset to the initial state"
 
 
-Event = RotorEffectivenessEvent | ConstantWindEvent | GustEvent | ResetEvent
+Event = RotorEffectivenessEvent | ConstantWindEvent | GustEvent | SensorFaultEvent | ResetEvent
 
 
 @dataclass(frozen=True)
@@ -99,6 +116,10 @@ class Simulator:
         self.model = QuadrotorModel(config.physics, self.period_s)
         self.wind = WindModel(config.wind, self.period_s)
         self.sensors = SensorSuite(config.sensors, self.period_s)
+        periods = {unit: 1 for unit in FailureUnit}
+        periods[FailureUnit.GPS] = self.sensors.period_steps("gps")
+        periods[FailureUnit.VIO] = self.sensors.period_steps("odometry")
+        self.sensor_faults = SensorFaults(config.sensors.seed, self.period_s, periods)
         self.step_index = 0
         self.rotor_command_rad_s = np.zeros(4)
         self.armed = False
@@ -188,8 +209,11 @@ class Simulator:
         elif isinstance(event, GustEvent):
             gusts = () if event.gust is None else (*self.wind.config.gusts, event.gust)
             self.wind.set_config(dataclasses.replace(self.wind.config, gusts=gusts), self.time_s)
+        elif isinstance(event, SensorFaultEvent):
+            self.sensor_faults.set(event.unit, event.kind)
         elif isinstance(event, ResetEvent):
             self.wind.set_config(self.config.wind, self.time_s)
+            self.sensor_faults.clear()
             self._reset_model()
 
     def _reset_model(self) -> None:
@@ -206,8 +230,11 @@ class Simulator:
 
     @property
     def readings(self) -> SensorReadings:
-        """The sensors' readings of the current step (valid until the next step)."""
-        return self.sensors.readings()
+        """The sensors' readings of the current step as sent (valid until the next step): the
+        models' readings, through the sensor faults in force, if any."""
+        r = self.sensors.readings()
+        faults = self.sensor_faults
+        return faults.apply(r) if faults.active else r
 
     def new_crash(self) -> str | None:
         """The crash reason the first time a crash is seen, else None."""

@@ -15,6 +15,11 @@ Simulation control (acknowledged with COMMAND_ACK by the plant):
   mass), param4 = effect time (s).
 - SIM_CMD_GUST (MAV_CMD_USER_3): param1 = axis 1 N / 2 E / 3 D (0 = clear all gusts),
   param2 = start time (s), param3 = duration (s), param4 = peak speed (m/s).
+- MAV_CMD_INJECT_FAILURE (420) for the sensors: param1 = FAILURE_UNIT_SENSOR_GYRO (0), _ACCEL (1),
+  _MAG (2), _BARO (3), _GPS (4) or _VIO (6, the ODOMETRY), param2 = FAILURE_TYPE (0 OK … 7
+  INTERMITTENT), param3 = instance (0 = all, 1 = the one there is); now (docs/sensor-faults.md).
+- SIM_CMD_SENSOR_FAULT (MAV_CMD_WAYPOINT_USER_1, 31000): the same fault at a time: param1..3 as
+  MAV_CMD_INJECT_FAILURE, param4 = effect time in simulated seconds (what scenario files use).
 - SIM_CMD_RESET (MAV_CMD_USER_4): back to the configured initial state, faults and runtime wind
   cleared; simulated time keeps running forward (the FC's clock never goes back).
 Every accepted command's COMMAND_ACK carries in `result_param2` the simulated time, in ms, at
@@ -57,6 +62,7 @@ SIM_CMD_ROTOR_EFFECTIVENESS = mavlink.MAV_CMD_USER_1
 SIM_CMD_WIND = mavlink.MAV_CMD_USER_2
 SIM_CMD_GUST = mavlink.MAV_CMD_USER_3
 SIM_CMD_RESET = mavlink.MAV_CMD_USER_4
+SIM_CMD_SENSOR_FAULT = mavlink.MAV_CMD_WAYPOINT_USER_1
 FC_CMD_SCRIPT_HOLD = mavlink.MAV_CMD_USER_5
 PLANT_COMMANDS = frozenset(
     {
@@ -65,6 +71,7 @@ PLANT_COMMANDS = frozenset(
         SIM_CMD_WIND,
         SIM_CMD_GUST,
         SIM_CMD_RESET,
+        SIM_CMD_SENSOR_FAULT,
     }
 )
 

@@ -40,6 +40,7 @@ from sitl_common.sim_protocol import (
     PLANT_COMPONENT_ID,
     SIM_CMD_GUST,
     SIM_CMD_ROTOR_EFFECTIVENESS,
+    SIM_CMD_SENSOR_FAULT,
     SIM_CMD_WIND,
     SYSTEM_ID,
 )
@@ -51,7 +52,11 @@ CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 OFFBOARD = 6 << 16
 STEP_S = 0.01  # FC time let pass after each example (the baseline setpoint keeps applying)
 SIM_PARAMS = ("SIM_MOT1_EFF", "SIM_MOT2_EFF", "SIM_MOT3_EFF", "SIM_MOT4_EFF", "SIM_WIND_N", "SIM_WIND_E", "SIM_WIND_D")
-PLANT_COMMANDS = (SIM_CMD_ROTOR_EFFECTIVENESS, SIM_CMD_WIND, SIM_CMD_GUST, mavlink.MAV_CMD_INJECT_FAILURE)
+PLANT_COMMANDS = (SIM_CMD_ROTOR_EFFECTIVENESS, SIM_CMD_WIND, SIM_CMD_GUST, mavlink.MAV_CMD_INJECT_FAILURE,
+                  SIM_CMD_SENSOR_FAULT)
+# The failure units the plant simulates (plant_sitl/sensors/faults.py, and the motors): any other
+# unit is refused.
+SIMULATED_UNITS = (0, 1, 2, 3, 4, 6, 101)
 FC_COMMANDS = tuple(sorted(COMMAND_ARGS))
 PARAM_TYPES = tuple(range(0, 12)) + (200,)  # MAV_PARAM_TYPE 1..10, and values no type has
 
@@ -163,7 +168,8 @@ def commands(draw) -> Case:
         SIM_CMD_ROTOR_EFFECTIVENESS: (1, f32(1.001, 1e30) | f32(-1e30, -1e-3) | st.just(math.nan)),
         SIM_CMD_WIND: (0, f32(50.01, 1e30)),
         SIM_CMD_GUST: (0, st.integers(4, 1000).map(float)),
-        mavlink.MAV_CMD_INJECT_FAILURE: (0, st.integers(0, 300).filter(lambda v: v != 101).map(float)),
+        mavlink.MAV_CMD_INJECT_FAILURE: (0, st.integers(0, 300).filter(lambda v: v not in SIMULATED_UNITS).map(float)),
+        SIM_CMD_SENSOR_FAULT: (0, st.integers(0, 300).filter(lambda v: v not in SIMULATED_UNITS).map(float)),
     }
     if command in specific and draw(st.booleans()):
         index, strategy = specific[command]

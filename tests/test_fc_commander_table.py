@@ -67,7 +67,7 @@ EMITS: dict[Action, tuple[EventKind, ...]] = {
 }
 # A failsafe's first event is its check's.
 FAILSAFE_EVENTS = {Trigger.OFFBOARD_LOST: EventKind.OFFBOARD_LOST, Trigger.GEOFENCE_BREACH: EventKind.GEOFENCE_BREACH,
-                   Trigger.DATALINK_LOST: EventKind.DATALINK_LOST,
+                   Trigger.DATALINK_LOST: EventKind.DATALINK_LOST, Trigger.POSITION_LOST: EventKind.POSITION_LOST,
                    Trigger.MANUAL_CONTROL_LOST: EventKind.MANUAL_CONTROL_LOST}
 
 
@@ -382,6 +382,10 @@ def _provoke(rig: Rig, trigger: Trigger) -> int:
         cmd.gcs_heartbeat(rig.t)
         rig.wait(5_100_000)
         rig.restamp()
+        rig.stream()  # (LIFTOFF stays in Offboard)
+        return 1
+    if trigger is Trigger.POSITION_LOST:
+        cmd.position_source(lost=True)  # (the vehicle's sensor checks say so: fc/vehicle/sensor_checks.py)
         rig.stream()  # (LIFTOFF stays in Offboard)
         return 1
     if trigger is Trigger.MODE_FLIES:

@@ -37,6 +37,7 @@ from sitl_common.sim_protocol import (
     PLANT_COMPONENT_ID,
     SIM_CMD_GUST,
     SIM_CMD_RESET,
+    SIM_CMD_SENSOR_FAULT,
     SIM_CMD_ROTOR_EFFECTIVENESS,
     SIM_CMD_WIND,
 )
@@ -472,6 +473,7 @@ ROUTED_HARMLESS = (  # every plant command, with arguments that leave the plant 
     (SIM_CMD_ROTOR_EFFECTIVENESS, (0, 1.0)),
     (SIM_CMD_WIND, (0.0, 0.0, 0.0)),
     (SIM_CMD_GUST, (0,)),
+    (SIM_CMD_SENSOR_FAULT, (mavlink.FAILURE_UNIT_SENSOR_GYRO, mavlink.FAILURE_TYPE_OK, 0)),
 )  # (SIM_CMD_RESET too, but not on the shared FC: it takes the plant back to its start)
 
 

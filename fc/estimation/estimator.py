@@ -38,6 +38,16 @@ _QUAT = _R.span("estimate_internal.quaternion").start
 _DCM = _R.span("estimate_internal.body_to_ned").start
 _BARO = _R.span("estimate_internal.abs_pressure_hpa").start  # then pressure altitude, temperature
 
+# HIL_SENSOR.fields_updated: which parts carry new data (MAVLink HIL_SENSOR_UPDATED_FLAGS). A part
+# not updated keeps its last value in the estimate (PX4's simulator bridge publishes only the
+# updated parts); a sensor fault in the plant clears them (docs/sensor-faults.md).
+FIELDS_ACCEL = 0x7
+FIELDS_GYRO = 0x38
+FIELDS_MAG = 0x1C0
+FIELDS_BARO = 0x1A00  # abs pressure, pressure altitude, temperature
+FIELDS_ALL = FIELDS_ACCEL | FIELDS_GYRO | FIELDS_MAG | FIELDS_BARO
+FIELDS_IMU = FIELDS_ACCEL | FIELDS_GYRO  # what the controllers need every step
+
 
 @jit
 def odometry_kernel(w, x, y, z, vx, vy, vz, quaternion, dcm, velocity_ned, euler):
@@ -66,12 +76,17 @@ def ingest_kernel(raw, fields, have_odometry, rpm_rows, est, gravity):
     as `update_rotor_speed` sets it), else 0."""
     imu, sensor_gyro, baro, odo, odo_q, odo_v, rpm, rpm_stride = (
         fields[0], fields[1], fields[2], fields[3], fields[4], fields[5], fields[6], fields[7])
-    for i in range(3):
-        est[_FORCE + i] = raw[imu + i]
-        est[_RATE + i] = raw[sensor_gyro + i]
-    est[_BARO] = raw[baro]
-    est[_BARO + 1] = raw[baro + 2]  # pressure_alt (diff_pressure sits between)
-    est[_BARO + 2] = raw[baro + 3]
+    updated = int(raw[fields[8]])
+    if updated & FIELDS_ACCEL == FIELDS_ACCEL:
+        for i in range(3):
+            est[_FORCE + i] = raw[imu + i]
+    if updated & FIELDS_GYRO == FIELDS_GYRO:
+        for i in range(3):
+            est[_RATE + i] = raw[sensor_gyro + i]
+    if updated & FIELDS_BARO == FIELDS_BARO:
+        est[_BARO] = raw[baro]
+        est[_BARO + 1] = raw[baro + 2]  # pressure_alt (diff_pressure sits between)
+        est[_BARO + 2] = raw[baro + 3]
     if have_odometry:
         for i in range(3):
             est[_POS + i] = raw[odo + i]
@@ -106,6 +121,7 @@ class SensorFields:
             odometry_base + odometry.slot("vx"),
             raw_rpm_base + raw_rpm.slot("frequency"),
             raw_rpm.slots,
+            hil_sensor_base + hil_sensor.slot("fields_updated"),
         ], dtype=np.int64)
         assert raw_rpm.slot("index") == raw_rpm.slot("frequency") + 1
         assert hil_sensor.slot("pressure_alt") == hil_sensor.slot("abs_pressure") + 2
@@ -115,15 +131,43 @@ class SensorFields:
 class Estimator:
     def __init__(self, estimate: Estimate | None = None) -> None:
         self.estimate = Estimate() if estimate is None else estimate
+        # When each HIL_SENSOR part last carried new data (µs; −1 never), as `note_fields` keeps
+        # them: the time of the last datagram with every part updated, and of each part
+        # updated alone (accel, gyro, mag, baro). `sensor_part_us` combines the two.
+        self.all_parts_us = -1
+        self.part_us = [-1, -1, -1, -1]
 
-    def update_imu(self, time_us: int, specific_force_body: np.ndarray, rate_body: np.ndarray) -> None:
+    def note_fields(self, time_us: int, fields_updated: int) -> None:
+        """A new step's HIL_SENSOR with these fields_updated: the IMU stamp (`Estimate.valid`)
+        moves only when accelerometer and gyro both carry new data."""
+        if fields_updated == FIELDS_ALL:
+            self.all_parts_us = time_us
+            self.estimate.last_imu_us = time_us
+            return
+        for i, bits in enumerate((FIELDS_ACCEL, FIELDS_GYRO, FIELDS_MAG, FIELDS_BARO)):
+            if fields_updated & bits == bits:
+                self.part_us[i] = time_us
+        if fields_updated & FIELDS_IMU == FIELDS_IMU:
+            self.estimate.last_imu_us = time_us
+
+    def sensor_part_us(self, index: int) -> int:
+        """When part `index` (0 accel, 1 gyro, 2 mag, 3 baro) last carried new data."""
+        return max(self.all_parts_us, self.part_us[index])
+
+    def update_imu(self, time_us: int, specific_force_body: np.ndarray, rate_body: np.ndarray,
+                   fields_updated: int = FIELDS_ALL) -> None:
         e = self.estimate
         e.time_us = time_us
-        e.specific_force_body_m_s2[:] = specific_force_body
-        e.rate_body_rad_s[:] = rate_body
-        e.last_imu_us = time_us
+        if fields_updated & FIELDS_ACCEL == FIELDS_ACCEL:
+            e.specific_force_body_m_s2[:] = specific_force_body
+        if fields_updated & FIELDS_GYRO == FIELDS_GYRO:
+            e.rate_body_rad_s[:] = rate_body
+        self.note_fields(time_us, fields_updated)
 
-    def update_baro(self, abs_pressure_hpa: float, pressure_alt_m: float, temperature_c: float) -> None:
+    def update_baro(self, abs_pressure_hpa: float, pressure_alt_m: float, temperature_c: float,
+                    fields_updated: int = FIELDS_ALL) -> None:
+        if fields_updated & FIELDS_BARO != FIELDS_BARO:
+            return
         v = self.estimate.values
         v[_BARO], v[_BARO + 1], v[_BARO + 2] = abs_pressure_hpa, pressure_alt_m, temperature_c
 
@@ -162,7 +206,7 @@ class Estimator:
         e = self.estimate
         stamp = ingest_kernel(raw, fields.array, have_odometry, rpm_rows, e.values, GRAVITY_NED_M_S2)
         e.time_us = time_us
-        e.last_imu_us = time_us
+        self.note_fields(time_us, int(raw[fields.array[8]]))
         if have_odometry:
             e.last_odometry_us = time_us
         if stamp:
@@ -180,5 +224,6 @@ def warm_up() -> None:
     est.finish_step()
     raw = np.zeros(64)
     raw[14] = 1.0  # a unit quaternion where the fake layout below puts ODOMETRY's q
-    ingest_kernel(raw, np.array([0, 3, 6, 10, 14, 18, 30, 2], dtype=np.int64), True, 1, est.estimate.values,
+    raw[40] = FIELDS_ALL
+    ingest_kernel(raw, np.array([0, 3, 6, 10, 14, 18, 30, 2, 40], dtype=np.int64), True, 1, est.estimate.values,
                   GRAVITY_NED_M_S2)

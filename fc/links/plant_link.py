@@ -42,7 +42,7 @@ _SENSOR, _ODOMETRY, _RPM, _GPS, _TRUTH = range(5)
 
 
 # Slots of the fused kernel's result vector.
-_R_KNOWN, _R_OTHERS, _R_TIME, _R_STATUS, _R_RPM_STAMP = range(5)
+_R_KNOWN, _R_OTHERS, _R_TIME, _R_STATUS, _R_RPM_STAMP, _R_FIELDS = range(6)
 _NO_SENSOR, _NEW_STEP, _REPEATED_STEP, _OLD_STEP = range(4)
 
 
@@ -52,7 +52,8 @@ def sensor_datagram_kernel(buf, kinds, runs, scratch, raw, frames, fields, time_
     """A plant datagram in one call: its frames decoded (`decode_frames_kernel`), and, when it
     carries the HIL_SENSOR of a step not answered yet, that step's sensors ingested into the
     estimate bus (`ingest_kernel`). `result` ← known frames, other spans, sensor time, status
-    (_NO_SENSOR, _NEW_STEP, _REPEATED_STEP: the step answered last, _OLD_STEP), RPM stamp."""
+    (_NO_SENSOR, _NEW_STEP, _REPEATED_STEP: the step answered last, _OLD_STEP), RPM stamp,
+    HIL_SENSOR.fields_updated (of a new step)."""
     known, n_other = decode_frames_kernel(buf, buf.size, kinds, runs, scratch, raw, frames)
     result[_R_KNOWN] = known
     result[_R_OTHERS] = n_other
@@ -66,6 +67,7 @@ def sensor_datagram_kernel(buf, kinds, runs, scratch, raw, frames, fields, time_
         result[_R_STATUS] = _REPEATED_STEP if t == answered_us else _OLD_STEP
         return
     result[_R_STATUS] = _NEW_STEP
+    result[_R_FIELDS] = np.int64(raw[fields[8]])
     result[_R_RPM_STAMP] = ingest_kernel(raw, fields, frames[_ODOMETRY, 0] > 0, frames[_RPM, 0], est, gravity)
 
 
@@ -110,7 +112,7 @@ class PlantLink:
         self._time_slot = raw.bases[_SENSOR] + HIL_SENSOR.slot("time_usec")
         gps = raw.bases[_GPS]
         self._gps_slots = tuple(gps + HIL_GPS.slot(f) for f in ("lat", "lon", "alt", "fix_type"))
-        self._result = np.zeros(5, np.int64)
+        self._result = np.zeros(6, np.int64)
         # The answer: time_usec, flags, controls[16], mode, from one float64 vector.
         self._answer = np.zeros(HIL_ACTUATOR_CONTROLS.slots)
         self._answer[HIL_ACTUATOR_CONTROLS.slot("flags")] = LOCKSTEP_FLAG
@@ -149,13 +151,14 @@ class PlantLink:
             traffic = PlantTraffic()
         codec = self.codec
         d = self._decoder
-        known, n_other, t, status, stamp = self._result.tolist()
+        known, n_other, t, status, stamp, fields_updated = self._result.tolist()
         if known:
             note_received(codec, known, len(data))
         if status == _NEW_STEP:
             traffic.new_step_us = t
             e = self.estimator.estimate
-            e.time_us = e.last_imu_us = t
+            e.time_us = t
+            self.estimator.note_fields(t, fields_updated)
             counts = d.counts
             if counts[_ODOMETRY]:
                 e.last_odometry_us = t
@@ -193,8 +196,8 @@ class PlantLink:
                     step_us = None
                     continue
                 step_us = t
-                est.update_imu(t, (msg.xacc, msg.yacc, msg.zacc), (msg.xgyro, msg.ygyro, msg.zgyro))
-                est.update_baro(msg.abs_pressure, msg.pressure_alt, msg.temperature)
+                est.update_imu(t, (msg.xacc, msg.yacc, msg.zacc), (msg.xgyro, msg.ygyro, msg.zgyro), msg.fields_updated)
+                est.update_baro(msg.abs_pressure, msg.pressure_alt, msg.temperature, msg.fields_updated)
             elif step_us is None and kind in ("ODOMETRY", "RAW_RPM", "HIL_GPS", "HIL_STATE_QUATERNION"):
                 continue  # companions of a repeated step
             elif kind == "ODOMETRY":

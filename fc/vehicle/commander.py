@@ -97,7 +97,7 @@ from fc.vehicle.commander_states import (
     Trigger,
     When,
 )
-from fc.vehicle.failsafe import DataLinkLoss, FailsafeCheck, GeofenceBreach, ManualControlLoss, OffboardLoss
+from fc.vehicle.failsafe import DataLinkLoss, FailsafeCheck, GeofenceBreach, ManualControlLoss, OffboardLoss, PositionLoss
 from fc.vehicle.land_detector import AutoDisarm, LandDetector
 from fc.vehicle.modes import FlightMode
 from fc.vehicle.navigator import Event as NavEvent
@@ -230,8 +230,9 @@ class Commander:
         self._home_ned: np.ndarray | None = None
         self._geofence = GeofenceBreach(self._last_position, lambda: self._home_ned)
         self._datalink = DataLinkLoss()
+        self._position_loss = PositionLoss()
         self._failsafes: tuple[FailsafeCheck, ...] = (
-            self._offboard, ManualControlLoss(self._sticks), self._geofence, self._datalink)
+            self._offboard, ManualControlLoss(self._sticks), self._geofence, self._datalink, self._position_loss)
         self._mission = Mission(config.nav)
         self._rtl = ReturnToLaunch(config.nav)
         self._nav_events: list = []  # the navigator's, as the step handles them
@@ -497,6 +498,13 @@ class Commander:
         """The fence's areas in local NED (fc/vehicle/geofence.areas_from_items)."""
         self._geofence.set_fence(areas)
         self._steady = False
+
+    def position_source(self, lost: bool) -> None:
+        """The vehicle's sensor checks: the position source is lost (or back). A loss leaves the
+        compiled steady step, so the next step's failsafe checks see it."""
+        if lost != self._position_loss.lost:
+            self._position_loss.set_lost(lost)
+            self._steady = False
 
     def gcs_heartbeat(self, now_us: int) -> None:
         """A ground station's HEARTBEAT arrived (data-link loss is counted from the first)."""
@@ -791,6 +799,7 @@ class Commander:
         hover = self._cfg.hover_rotor_speed_rad_s
         return (self._state is _FLYING and self._mode is _OFFBOARD
                 and not self._geofence.active and not self._datalink.active  # (the compiled step checks neither)
+                and not self._position_loss.lost
                 and self._trans_gen is _FOLLOW and self._yaw_gen is _FOLLOW and not self._offboard_entry
                 and self._land.candidate_since_us is None and math.isfinite(hover) and hover > 0.0
                 and self._follow.has_setpoint and self._yaw_follow.has_setpoint

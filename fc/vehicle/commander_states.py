@@ -75,6 +75,7 @@ class EventKind(enum.Enum):
     MANUAL_CONTROL_LOST = "manual_control_lost"
     GEOFENCE_BREACH = "geofence_breach"
     DATALINK_LOST = "datalink_lost"
+    POSITION_LOST = "position_lost"
     MISSION_STARTED = "mission_started"
     MISSION_COMPLETE = "mission_complete"
     TAKEOFF_STARTED = "takeoff_started"
@@ -147,6 +148,7 @@ class Trigger(enum.Enum):
     MANUAL_CONTROL_LOST = "failsafe: MANUAL_CONTROL, once seen, older than COM_RC_LOSS_T (fc/vehicle/failsafe.py)"
     GEOFENCE_BREACH = "failsafe: the vehicle left the geofence or GF_MAX_HOR_DIST / GF_MAX_VER_DIST (GF_ACTION)"
     DATALINK_LOST = "failsafe: no ground-station HEARTBEAT for COM_DL_LOSS_T (NAV_DLL_ACT)"
+    POSITION_LOST = "failsafe: the position source (ODOMETRY) lost or rejected in flight (fc/vehicle/sensor_checks.py)"
     MODE_CLIMBS = "armed on the ground in a mode that climbs from there (Takeoff)"
     MODE_CONTROLS = "armed on the ground in a mode that controls from there (Offboard)"
     MODE_IDLES = "armed on the ground in a mode that idles there (the others)"
@@ -336,6 +338,7 @@ TRANSITIONS: tuple[tuple, ...] = (
     (S.FLYING,          T.MANUAL_CONTROL_LOST, _,            Go(STAY, A.FAILSAFE)),
     (S.FLYING,          T.GEOFENCE_BREACH,     _,            Go(STAY, A.FAILSAFE)),
     (S.FLYING,          T.DATALINK_LOST,       _,            Go(STAY, A.FAILSAFE)),
+    (S.FLYING,          T.POSITION_LOST,       _,            Go(STAY, A.FAILSAFE)),
     (ARMED_ON_GROUND,   T.MODE_CLIMBS,         _,            Go(S.FLYING, A.START_CLIMB)),
     (S.IDLE,            T.MODE_CONTROLS,       _,            Go(S.LIFTOFF, A.START_CONTROL)),
     (S.LIFTOFF,         T.MODE_IDLES,          _,            Go(S.IDLE, ())),

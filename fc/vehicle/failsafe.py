@@ -16,7 +16,10 @@ takeoff, arming, disarming). The checks:
 * data-link loss (NAV_DLL_ACT after COM_DL_LOSS_T without a ground station's HEARTBEAT, counted
   once one was heard; every mode): fires once per loss, again only after a heartbeat;
 * manual-control loss (NAV_RCL_ACT after COM_RC_LOSS_T, counted once sticks were seen; the modes
-  the sticks fly or adjust, and Hold, Offboard and Mission unless COM_RCL_EXCEPT excepts them).
+  the sticks fly or adjust, and Hold, Offboard and Mission unless COM_RCL_EXCEPT excepts them);
+* position loss (the motion-capture ODOMETRY lost or rejected in flight, fc/vehicle/sensor_checks.py;
+  every mode but Land): Land, flown on inertial dead reckoning (PX4's position-loss failsafe with
+  no RC: Descend; docs/sensor-faults.md).
 
 Another check is another subclass and a table row.
 
@@ -197,6 +200,40 @@ class GeofenceBreach(FailsafeCheck):
 
     def text(self) -> str:
         return f"Geofence: {self.reason}" + ("" if self.mode is None else f", {self.mode.display_name}")
+
+
+class PositionLoss(FailsafeCheck):
+    """The position source lost in flight (the vehicle's sensor checks say so: `lost`), edge-
+    triggered: once per loss. Action Land (PX4 without RC falls back to Descend: down at the
+    landing speed without horizontal position control; here the vehicle lands on its IMU dead
+    reckoning, the closest it can fly). Not watched in Land, which it would enter."""
+
+    trigger = Trigger.POSITION_LOST
+    event = EventKind.POSITION_LOST
+    what = "Local position lost"
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.mode = FlightMode.LAND
+        self.lost = False
+        self._fired = False
+
+    def configure(self, config: CommanderConfig) -> None:
+        pass
+
+    def set_lost(self, lost: bool) -> None:
+        self.lost = lost
+        if not lost:
+            self._fired = False
+
+    def watches(self, mode: FlightMode) -> bool:
+        return mode is not FlightMode.LAND
+
+    def tripped(self, now_us: int) -> bool:
+        if not self.lost or self._fired:
+            return False
+        self._fired = True
+        return True
 
 
 class DataLinkLoss(FailsafeCheck):

@@ -11,6 +11,7 @@ moves the horizon to t_h gets the same flight on any machine.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import types
 from collections.abc import Callable
@@ -18,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fc.estimation.dead_reckoning import DeadReckoning
 from fc.estimation.estimator import Estimator
 from fc.links.mission_protocol import MissionProtocol, MissionStore, Outgoing
 from fc.params.store import ParameterStore
@@ -39,6 +41,7 @@ from fc.vehicle.navigator import Event as NavEvent
 from fc.vehicle.navigator import NavConfig, plan_from_items
 from fc.vehicle.modes import FlightMode, mode_from_do_set_mode, mode_from_set_mode
 from fc.vehicle.orbit import OrbitCommand, OrbitYaw, yaw_behaviour_error
+from fc.vehicle.sensor_checks import SensorChecks
 from fc.vehicle.sticks import Sticks, StickShaping
 from fc.links.udp_link import SET_POSITION_TARGET_LOCAL_NED
 from fc.vehicle.setpoints import (
@@ -199,6 +202,10 @@ class Vehicle:
         self._rows_scratch = np.zeros((0, ROW_WIDTH))
         self._streams = EstimateStreams(estimator.estimate)
         self._last_setpoint_complaint_us = -10**12
+        # Sensor health, arming checks and position loss (fc/vehicle/sensor_checks.py); dead
+        # reckoning while the position source is lost in flight (docs/sensor-faults.md).
+        self.sensor_checks = SensorChecks(estimator)
+        self.dead_reckoning = DeadReckoning()
 
     # ------------------------------------------------------------------ events
     def _event(self, level: str, text: str) -> None:
@@ -232,6 +239,11 @@ class Vehicle:
             self.commander.reconfigure(commander_config(self.params, self.hover_rotor_speed_rad_s, self.scripted))
             self._commander_dirty = False
         est = self.estimator.estimate
+        if time_us >= self.sensor_checks.due_us:
+            self._check_sensors(time_us)
+        dead_reckoning = self.dead_reckoning.active
+        if dead_reckoning:
+            self.dead_reckoning.propagate(est, self.sensor_checks.baro_down_m())
         if self._origin is None or self._home_version != self.commander.home_version:
             self._update_origin_and_home(est)
         commander = self.commander
@@ -239,7 +251,7 @@ class Vehicle:
         # A steady step (the commander's compiled one) changes no mode, arming or landed state.
         self.steady = commander.steady
         mode = OutputMode.CONTROL if self.steady else commander.output_mode
-        if mode is OutputMode.CONTROL and est.valid(time_us):
+        if mode is OutputMode.CONTROL and (est.valid(time_us) or (dead_reckoning and self._imu_fresh(est, time_us))):
             cascade.step(est, ref)
             out = self._control_output
             if out.controls is not cascade.controls:  # a new cascade (parameters changed)
@@ -258,12 +270,42 @@ class Vehicle:
         self.steady = self.commander.steady = True
         self.last_output = self._control_output
         self._step_time_us = time_us
+        if time_us >= self.sensor_checks.due_us:
+            self._check_sensors(time_us)
+
+    @staticmethod
+    def _imu_fresh(est, time_us: int, max_age_us: int = 100_000) -> bool:
+        """What dead reckoning needs to go on controlling: IMU and rotor speeds fresh."""
+        return (0 <= est.last_imu_us and time_us - est.last_imu_us <= max_age_us
+                and 0 <= est.last_rpm_us and time_us - est.last_rpm_us <= max_age_us)
+
+    def _check_sensors(self, time_us: int) -> None:
+        """The sensor checks' round (every SensorCheckConfig.check_period_us): health texts, and
+        the position source lost or back (the commander's PositionLoss failsafe, dead reckoning)."""
+        checks = self.sensor_checks
+        checks.run(time_us)
+        for level, text in checks.drain_events():
+            self._event(level, text)
+        commander = self.commander
+        lost = commander.armed and checks.reason("odometry") is not None
+        dr = self.dead_reckoning
+        if lost and not dr.active and checks.good_pose is not None:
+            est = self.estimator.estimate
+            t0, q, v, p = checks.good_pose
+            est.quaternion[:], est.velocity_ned_m_s[:], est.position_ned_m[:] = q, v, p
+            dr.start(est, t0)
+            self._event("critical", f"Vision position {checks.reason('odometry')}: dead reckoning on the IMU")
+        elif dr.active and (not lost or not commander.armed):
+            dr.stop()
+        commander.position_source(lost)
 
     def _update_origin_and_home(self, est) -> None:
-        if self._origin is None and est.last_gps_us >= 0 and est.gps_fix_type >= 3:
+        if (self._origin is None and est.last_gps_us >= 0 and est.gps_fix_type >= 3
+                and self.sensor_checks.reason("gps") is None):  # (not from a GPS the checks reject)
             at_gps = GlobalOrigin(est.lat_deg, est.lon_deg, est.alt_amsl_m)
             lat, lon, alt = at_gps.geodetic_from_ned(-np.asarray(est.position_ned_m))
             self._origin = GlobalOrigin(lat, lon, alt)
+            self.sensor_checks.origin_ned = self._origin.ned_from_geodetic  # (the GPS consistency check)
         home_ned = self.commander.home_position_ned_m
         if self._origin is not None:
             self._home_version = self.commander.home_version
@@ -342,8 +384,11 @@ class Vehicle:
         s.landed_state = int(c.landed_state)
         s.failsafe = c.failsafe_active
         s.crashed = self.crashed
-        s.prearm_ok = c.prearm_check(time_us, est)[0] if not c.armed else True
-        s.health = sensor_health(est, time_us)
+        s.prearm_ok = (c.prearm_check(time_us, est)[0] and self.sensor_checks.arming_refusal() is None
+                       if not c.armed else True)
+        base = sensor_health(est, time_us)
+        checked = self.sensor_checks.health()
+        s.health = dataclasses.replace(checked, motors=base.motors, ahrs=base.ahrs) if self.sensor_checks.checks else base
         s.estimate = est
         s.origin = self._origin
         s.home = self._home
@@ -588,6 +633,8 @@ class Vehicle:
                 ok, reason = False, "Arming denied: no sensor data (simulator lost)"
             elif refusal is not None:  # the controller's self-check (fc/controllers/guard.py); force cannot skip it
                 ok, reason = False, refusal
+            elif p[0] == 1 and not force and self.sensor_checks.arming_refusal() is not None:
+                ok, reason = False, self.sensor_checks.arming_refusal()  # (PX4: force skips the preflight checks)
             elif p[0] == 1:
                 ok, reason = self.commander.arm(now_us, est, force)
             elif p[0] == 0:

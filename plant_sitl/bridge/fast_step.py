@@ -13,7 +13,8 @@ same bits (tests/test_fast_paths.py runs the plant both ways and compares every 
 and every datagram). It takes only the common case and hands everything else back to Python:
 
 * before anything changes: an answer that is not the plain lockstep one (→ the bridge's
-  handling), an event due, ground contact already, turbulence on, a signing codec;
+  handling), an event due, ground contact already, turbulence on, a signing codec, a sensor
+  fault in force (plant_sitl/sensors/faults.py: the faulted readings are built in Python);
 * after integrating: the vehicle reached the ground (→ `QuadrotorModel.finish_integrate` and
   the rest of the step in Python).
 
@@ -226,7 +227,7 @@ class FastStep:
 
     def _versions_now(self) -> tuple:
         sim = self.proc.sim
-        return sim.wind.version, sim.model.version
+        return sim.wind.version, sim.model.version, sim.sensor_faults.version
 
     def _build(self) -> None:
         proc = self.proc
@@ -235,7 +236,7 @@ class FastStep:
         codec = bridge.codec
         self._versions = self._versions_now()
         self._usable = not wind.turbulent and codec.signing.secret_key is None and codec.callback is None \
-            and not codec.signing.sign_outgoing
+            and not codec.signing.sign_outgoing and not sim.sensor_faults.active
         dec, enc = bridge._actuators, bridge.encoder
         noise, sparams, ring = sensors.kernel_arrays
         # The datagram's plan for each pattern of odometry (1), GPS (2), ground truth (4).
@@ -287,7 +288,7 @@ class FastStep:
         events = sim._events
         if events and events[0][0] <= sim.step_index + 1:
             return None  # an event is due: Simulator.step applies it
-        if self._versions != (sim.wind.version, sim.model.version):
+        if self._versions != (sim.wind.version, sim.model.version, sim.sensor_faults.version):
             self._build()  # (also the first time)
         if not self._usable:
             return None

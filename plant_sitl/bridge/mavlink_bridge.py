@@ -27,8 +27,10 @@ from plant_sitl.simulator import (
     GustEvent,
     ResetEvent,
     RotorEffectivenessEvent,
+    SensorFaultEvent,
     Simulator,
 )
+from plant_sitl.sensors.faults import UNIT_NAMES, FailureType, FailureUnit
 from plant_sitl.sensors.models import (
     READING_ACCEL,
     READING_ALT,
@@ -44,6 +46,11 @@ from plant_sitl.sensors.models import (
     READING_RPM,
     READING_SIZE,
     READING_TEMPERATURE,
+    UPDATED_ACCEL,
+    UPDATED_ALL,
+    UPDATED_BARO,
+    UPDATED_GYRO,
+    UPDATED_MAG,
 )
 from plant_sitl.sim_params import SimParameters
 from plant_sitl.physics.jit import jit
@@ -66,6 +73,7 @@ from sitl_common.sim_protocol import (
     SIM_CMD_GUST,
     SIM_CMD_RESET,
     SIM_CMD_ROTOR_EFFECTIVENESS,
+    SIM_CMD_SENSOR_FAULT,
     SIM_CMD_WIND,
     SYSTEM_ID,
 )
@@ -73,6 +81,12 @@ from sitl_common.sim_protocol import (
 # HIL_SENSOR.fields_updated: accel 0x7 | gyro 0x38 | mag 0x1C0 | abs pressure, pressure alt,
 # temperature 0x1A00 (docs/connecting.md, "Simulator link").
 HIL_SENSOR_FIELDS = 0x7 | 0x38 | 0x1C0 | 0x1A00
+# fields_updated for each combination of updated parts (SensorReadings.updated: a sensor fault
+# clears some; docs/sensor-faults.md).
+_PART_BITS = ((UPDATED_ACCEL, 0x7), (UPDATED_GYRO, 0x38), (UPDATED_MAG, 0x1C0), (UPDATED_BARO, 0x1A00))
+FIELDS_FOR_UPDATED = tuple(float(sum(bits for part, bits in _PART_BITS if updated & part))
+                           for updated in range(UPDATED_ALL + 1))
+assert FIELDS_FOR_UPDATED[UPDATED_ALL] == HIL_SENSOR_FIELDS
 _GUST_AXES = {1: "north", 2: "east", 3: "down"}
 
 _MG_PER_M_S2 = 1000.0 / 9.80665
@@ -90,6 +104,7 @@ _CONSTANTS = {"zero": 0.0, "fields": float(HIL_SENSOR_FIELDS), "nan": math.nan,
               "mocap": float(mavlink.MAV_ESTIMATOR_TYPE_MOCAP), "quality": 100.0,
               "one": 1.0, "two": 2.0, "three": 3.0}
 _C = {name: _S_CONST + i for i, name in enumerate(_CONSTANTS)}
+_FIELDS_SLOT = _C["fields"]
 SOURCE_SIZE = _S_CONST + len(_CONSTANTS)
 
 _SENSOR_SOURCE = (
@@ -262,6 +277,8 @@ class PlantBridge:
         t_us = sim.time_us
         source = self.source
         fill_sensor_source(source, r.row, t_us, SOURCE_SLOTS)
+        # (a sensor fault may leave HIL_SENSOR parts not updated; the compiled step never runs then)
+        source[_FIELDS_SLOT] = FIELDS_FOR_UPDATED[r.updated]
         gps = r.gps
         if gps is not None:
             fill_gps_source(source, r.row, t_us, self.gps_params)
@@ -397,6 +414,9 @@ class PlantBridge:
             if msg.target_component not in (0, PLANT_COMPONENT_ID):
                 return None  # someone else's command that reached us; not ours to answer
             return self._ack(msg, mavlink.MAV_RESULT_UNSUPPORTED, 0)
+        except NotSimulated as exc:  # a valid request for something the plant has not got (PX4: UNSUPPORTED)
+            self.notify("error", f"command {command} unsupported: {exc}")
+            return self._ack(msg, mavlink.MAV_RESULT_UNSUPPORTED, 0)
         except ValueError as exc:
             self.notify("error", f"command {command} denied: {exc}")
             return self._ack(msg, mavlink.MAV_RESULT_DENIED, 0)
@@ -405,10 +425,12 @@ class PlantBridge:
         return self._ack(msg, mavlink.MAV_RESULT_ACCEPTED, round(effective_s * 1000))
 
     def _command_event(self, command: int, p: list[float]) -> tuple[Event, float]:
+        if command == SIM_CMD_SENSOR_FAULT:
+            return sensor_fault_event(p[0], p[1], p[2]), _time(p[3])
         if command == mavlink.MAV_CMD_INJECT_FAILURE:
             unit, kind, instance = p[0], p[1], p[2]
             if unit != mavlink.FAILURE_UNIT_SYSTEM_MOTOR:
-                raise ValueError(f"failure unit {unit:g} not simulated (only SYSTEM_MOTOR = 101)")
+                return sensor_fault_event(unit, kind, instance), math.nan
             if kind == mavlink.FAILURE_TYPE_OK:
                 mu = 1.0
             elif kind == mavlink.FAILURE_TYPE_OFF:
@@ -452,6 +474,45 @@ class PlantBridge:
 
 class _Unsupported(Exception):
     pass
+
+
+class NotSimulated(ValueError):
+    """A well-formed request for a failure unit or type the plant does not simulate."""
+
+
+# MAVLink's sensor and system failure units (FAILURE_UNIT), for the refusal texts.
+_FAILURE_UNIT_NAMES = {value: entry.name.removeprefix("FAILURE_UNIT_")
+                       for value, entry in mavlink.enums["FAILURE_UNIT"].items() if not entry.name.endswith("ENUM_END")}
+
+
+def _whole(value: float, what: str) -> int:
+    if not (math.isfinite(value) and value == int(value)):
+        raise ValueError(f"{what} must be a whole number, got {value:g}")
+    return int(value)
+
+
+def sensor_fault_event(unit_value: float, type_value: float, instance_value: float) -> SensorFaultEvent:
+    """MAV_CMD_INJECT_FAILURE's param1..3 for a sensor as an event, or why not: ValueError for
+    a malformed value (DENIED), NotSimulated for a unit, type or instance the plant has not got
+    (UNSUPPORTED, as PX4's simulator answers). The units: plant_sitl/sensors/faults.py."""
+    unit_number = _whole(unit_value, "failure unit (param1)")
+    type_number = _whole(type_value, "failure type (param2)")
+    instance = _whole(instance_value, "instance (param3)")
+    if unit_number not in _FAILURE_UNIT_NAMES:
+        raise ValueError(f"failure unit {unit_number} is not a MAVLink FAILURE_UNIT")
+    if type_number not in {t.value for t in FailureType}:
+        raise ValueError(f"failure type {type_number} is not a MAVLink FAILURE_TYPE (0 OK … 7 INTERMITTENT)")
+    simulated = ", ".join(f"{n} {u.name}" for u, n in ((u, u.value) for u in FailureUnit))
+    if unit_number not in {u.value for u in FailureUnit}:
+        raise NotSimulated(f"failure unit {unit_number} ({_FAILURE_UNIT_NAMES[unit_number]}) not simulated "
+                           f"(sensors: {simulated}; motors: 101 SYSTEM_MOTOR)")
+    unit = FailureUnit(unit_number)
+    if instance < 0:
+        raise ValueError(f"instance must be >= 0 (0 = all), got {instance}")
+    if instance > 1:
+        raise NotSimulated(f"{UNIT_NAMES[unit]} instance {instance} not simulated: the vehicle has one "
+                           f"(instance 1; 0 = all)")
+    return SensorFaultEvent(unit, FailureType(type_number), instance)
 
 
 def _rotor(value: float) -> int:

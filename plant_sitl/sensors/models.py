@@ -68,6 +68,10 @@ READING_PRESSURE, READING_PRESSURE_ALT, READING_TEMPERATURE = _R_PRESSURE, _R_PR
 READING_LAT, READING_LON, READING_ALT, READING_GPS_VEL = _R_LAT, _R_LON, _R_ALT, _R_GPS_VEL
 READING_ODO_POS, READING_ODO_QUAT, READING_ODO_VEL, READING_ODO_RATE = _R_ODO_POS, _R_ODO_QUAT, _R_ODO_VEL, _R_ODO_RATE
 READING_RPM, READING_SIZE = _R_RPM, _ROW_SIZE
+# Which parts of HIL_SENSOR a reading updates (`SensorReadings.updated`; the bridge maps them
+# to fields_updated bits). A fault-free reading updates all; sensors/faults.py clears some.
+UPDATED_ACCEL, UPDATED_GYRO, UPDATED_MAG, UPDATED_BARO = 1, 2, 4, 8
+UPDATED_ALL = 15
 
 # ---------------------------------------------------------------------------- noise columns
 _N_ACCEL = 0  # 3
@@ -275,10 +279,11 @@ class SensorReadings:
 
     `step_index` is the output step (the bridge's step count); `time_s` is the truth time the
     data belongs to (earlier than the current step by the latency). `gps` / `odometry` are None
-    on steps where they are not due.
+    on steps where they are not due (or not sent: a GPS or VIO fault); `updated` says which
+    HIL_SENSOR parts carry new data (UPDATED_* bits; all unless a fault is set).
     """
 
-    __slots__ = ("_row", "step_index", "gps_due", "odometry_due", "accel_body_m_s2", "gyro_body_rad_s",
+    __slots__ = ("_row", "step_index", "gps_due", "odometry_due", "updated", "accel_body_m_s2", "gyro_body_rad_s",
                  "mag_body_gauss", "rotor_speeds_rad_s", "_gps", "_odometry")
 
     def __init__(self, row: np.ndarray, gps_constants: tuple[int, float, float, int]) -> None:
@@ -286,6 +291,7 @@ class SensorReadings:
         self.step_index = 0
         self.gps_due = False
         self.odometry_due = False
+        self.updated = UPDATED_ALL  # the HIL_SENSOR parts sent as new data (UPDATED_* bits)
         self.accel_body_m_s2 = _view(row, _R_ACCEL, 3)
         self.gyro_body_rad_s = _view(row, _R_GYRO, 3)
         self.mag_body_gauss = _view(row, _R_MAG, 3)
@@ -337,6 +343,7 @@ class SensorReadings:
         out.step_index = self.step_index
         out.gps_due = self.gps_due
         out.odometry_due = self.odometry_due
+        out.updated = self.updated
         return out
 
 
