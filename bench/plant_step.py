@@ -10,6 +10,9 @@ Two paths, interleaved repeat by repeat so both see the same machine load:
 - compiled: the plant's compiled steady step (plant_sitl/bridge/fast_step.py), the default;
 - library: every step through the Python library path (`clock.fast_step = false`).
 Both give the same bits (tests/test_fast_paths.py); this measures what the compiled one saves.
+With `--sensor-fault UNIT:TYPE` (e.g. gyro:stuck; docs/sensor-faults.md) a third process flies
+the same answers with that fault set from the start: what a step costs while a sensor is faulted
+(the compiled step stands aside; the physics, and so the final state, are the same).
 
 Configuration: plant_sitl/configs/paper.toml (in the air, noise-free 500 Hz sensors, no
 turbulence: the paper's set-up). Flights:
@@ -18,7 +21,8 @@ turbulence: the paper's set-up). Flights:
   rolling ±8° and pitching ±6° at 0.4–0.7 Hz, yawing), replayed as its actuator datagrams (the
   plant is deterministic, so the replay is that flight): every logged value a generic double.
 
-    .venv/bin/python bench/plant_step.py [--flight hover|manoeuvre] [--steps N] [--repeats R] [--no-log] [--json]
+    .venv/bin/python bench/plant_step.py [--flight hover|manoeuvre] [--steps N] [--repeats R] [--no-log]
+        [--sensor-fault UNIT:TYPE] [--json]
 """
 
 from __future__ import annotations
@@ -121,15 +125,23 @@ def _datagrams(flight: str, n_steps: int) -> list[bytes]:
         proc.close()
 
 
-def run(flight: str = "manoeuvre", steps: int = 4000, repeats: int = 5, warmup: int = 500, log: bool = True) -> dict:
-    """Both paths on one flight; returns a JSON-able dict (µs per step, per path)."""
+def run(flight: str = "manoeuvre", steps: int = 4000, repeats: int = 5, warmup: int = 500, log: bool = True,
+        sensor_fault: str | None = None) -> dict:
+    """Both paths on one flight (and a faulted one, `sensor_fault` = "unit:type"); returns a
+    JSON-able dict (µs per step, per path)."""
     if flight not in FLIGHTS:
         raise ValueError(f"flight must be one of {FLIGHTS}")
+    paths = PATHS + (("faulted",) if sensor_fault else ())
     datagrams = _datagrams(flight, warmup + repeats * steps)
-    per_path: dict[str, list[float]] = {p: [] for p in PATHS}
+    per_path: dict[str, list[float]] = {p: [] for p in paths}
     final = {}
     with tempfile.TemporaryDirectory(prefix="bench-plant-step-") as tmp:
-        procs = {p: _make_process(Path(tmp) / f"{p}.mcap" if log else None, compiled=(p == "compiled")) for p in PATHS}
+        procs = {p: _make_process(Path(tmp) / f"{p}.mcap" if log else None, compiled=(p != "library")) for p in paths}
+        if sensor_fault:
+            from plant_sitl.sensors.faults import TYPE_BY_NAME, UNIT_BY_NAME
+
+            unit, kind = sensor_fault.split(":")
+            procs["faulted"].sim.sensor_faults.set(UNIT_BY_NAME[unit], TYPE_BY_NAME[kind])
         try:
             for proc in procs.values():
                 _run_steps(proc, datagrams[:warmup])
@@ -147,13 +159,16 @@ def run(flight: str = "manoeuvre", steps: int = 4000, repeats: int = 5, warmup: 
         finally:
             for proc in procs.values():
                 proc.close()
-    if final["compiled"] != final["library"]:
-        raise RuntimeError(f"the two paths flew differently: {final}")
+    if any(final[p] != final["compiled"] for p in paths):
+        raise RuntimeError(f"the paths flew differently: {final}")
     return {
         "flight": flight, "config": "plant_sitl/configs/paper.toml", "log": log,
         "steps_per_repeat": steps, "repeats": repeats,
         "us_per_step": {path: summary(values) for path, values in per_path.items()},
         "library_over_compiled": summary([b / a for a, b in zip(per_path["compiled"], per_path["library"])]),
+        **({"sensor_fault": sensor_fault,
+            "faulted_over_compiled": summary([b / a for a, b in zip(per_path["compiled"], per_path["faulted"])])}
+           if sensor_fault else {}),
     }
 
 
@@ -163,9 +178,10 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=4000)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--no-log", action="store_true")
+    ap.add_argument("--sensor-fault", metavar="UNIT:TYPE", help="also fly with this sensor fault set (e.g. gyro:stuck)")
     ap.add_argument("--json", action="store_true", help="print the raw result as JSON")
     args = ap.parse_args()
-    result = run(args.flight, args.steps, args.repeats, log=not args.no_log)
+    result = run(args.flight, args.steps, args.repeats, log=not args.no_log, sensor_fault=args.sensor_fault)
     if args.json:
         print(json.dumps(result, indent=2))
         return
@@ -173,6 +189,8 @@ def main() -> None:
     for path, t in result["us_per_step"].items():
         print(f"  {path:9s} median {t['median']:6.1f}   min {t['min']:6.1f}   max {t['max']:6.1f}")
     print(f"  library / compiled: {result['library_over_compiled']['median']:.2f}×")
+    if args.sensor_fault:
+        print(f"  faulted ({args.sensor_fault}) / compiled: {result['faulted_over_compiled']['median']:.2f}×")
 
 
 if __name__ == "__main__":

@@ -48,6 +48,14 @@ HIL_ACTUATOR_CONTROLS = MessageLayout(mavlink.MAVLink_hil_actuator_controls_mess
 ROTOR_SPEED_MIN_RAD_S = 300.0
 ROTOR_SPEED_MAX_RAD_S = 1200.0
 
+# HIL_SENSOR.fields_updated (MAVLink HIL_SENSOR_UPDATED_FLAGS) by part: the plant clears a part's
+# bits while its sensor is faulted (docs/sensor-faults.md), the FC keeps that part's last value.
+FIELDS_ACCEL = 0x7
+FIELDS_GYRO = 0x38
+FIELDS_MAG = 0x1C0
+FIELDS_BARO = 0x1A00  # abs pressure 0x200, pressure altitude 0x800, temperature 0x1000
+FIELDS_ALL = FIELDS_ACCEL | FIELDS_GYRO | FIELDS_MAG | FIELDS_BARO  # 0x1BFF: what the plant sends
+
 ARMED_MODE_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # 128
 HIL_MODE_FLAG = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED  # 1 (PX4 sets mode = 1 | 128 armed)
 LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags bit 1 (HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)

@@ -153,6 +153,18 @@ async def _mavsdk_inject(fc_api_port: int) -> dict:
             out["refused"] = "accepted"
         except FailureError as exc:
             out["refused"] = FailureResult(exc.result).name
+        # Sensor faults (docs/sensor-faults.md): GPS off and back; a unit the plant does not
+        # simulate and a second gyro are UNSUPPORTED, as PX4's simulator answers them.
+        await asyncio.wait_for(failure.inject(FailureUnit.SENSOR_GPS, FailureType.OFF, 0), 10.0)
+        out["gps_off"] = "ok"
+        await asyncio.wait_for(failure.inject(FailureUnit.SENSOR_GPS, FailureType.OK, 0), 10.0)
+        out["gps_ok"] = "ok"
+        for name, unit, instance in (("airspeed", FailureUnit.SENSOR_AIRSPEED, 0), ("gyro2", FailureUnit.SENSOR_GYRO, 2)):
+            try:
+                await asyncio.wait_for(failure.inject(unit, FailureType.OFF, instance), 10.0)
+                out[name] = "accepted"
+            except FailureError as exc:
+                out[name] = FailureResult(exc.result).name
     return out
 
 
@@ -166,13 +178,16 @@ def test_mavsdk_failure_inject_is_acknowledged(tmp_path):
         out = asyncio.run(asyncio.wait_for(_mavsdk_inject(stack.fc.ports["api"]), 60.0))
         stack.gcs.advance(0.01)
         assert stack.gcs.param_read("SIM_MOT2_EFF", component=PLANT_COMPONENT_ID).param_value == 1.0
-    assert out == {"motor_off": "ok", "motor_ok": "ok", "refused": "DENIED"}, out
+    assert out == {"motor_off": "ok", "motor_ok": "ok", "refused": "DENIED", "gps_off": "ok", "gps_ok": "ok",
+                   "airspeed": "UNSUPPORTED", "gyro2": "UNSUPPORTED"}, out
     # The plant applied the two it accepted: rotor 2 off, then on again (its event log).
     from tests.support.logs import finished_topic
     events = [m for _, m in finished_topic(stack.plant.log_path, "/plant/events")]
     rotor2 = [m["event"]["effectiveness"] for m in events
               if m["kind"] == "RotorEffectivenessEvent" and m["event"]["rotor"] == 2]
     assert rotor2 == [0.0, 1.0], events
+    gps = [m["sensor_fault"]["type"] for m in events if m["kind"] == "SensorFaultEvent"]
+    assert gps == ["OFF", "OK"], events
 
 
 # ------------------------------------------------------------------------------ MAVProxy

@@ -326,3 +326,35 @@ def test_in_flight_gyro_garbage_reaches_the_incremental_terms_and_odometry_loss_
                 * b.arm_lateral_m / b.ixx_kg_m2)  # ≈ 440 rad/s²
     assert quiet < 0.1 * roll_max
     assert burst > 2 * roll_max
+
+
+# ------------------------------------------------------------------------------ scenario files
+
+
+def test_scenario_file_times_sensor_faults(tmp_path):
+    """[[sensor_faults]] in a scenario file: checked at load, sent with their effect time, applied
+    by the plant at that step and recorded in run.json."""
+    import json
+    import subprocess
+    import sys
+
+    from ground.scenario import load_scenario
+    from sitl_common.config_io import ConfigError
+    from tests.support.processes import REPO
+
+    path = REPO / "tests" / "scenarios" / "short_gyro_fault.toml"
+    scenario = load_scenario(str(path))
+    assert [(f.time_s, f.unit, f.type) for f in scenario.sensor_faults] == [(1.0, "gyro", "delayed"), (2.0, "gyro", "ok")]
+    bad = tmp_path / "bad.toml"
+    bad.write_text(f'extends = "{path}"\n[[sensor_faults]]\ntime_s = 1.0\nunit = "lidar"\ntype = "off"\n')
+    with pytest.raises((ConfigError, ValueError), match="unit must be one of"):
+        load_scenario(str(bad))
+    result = subprocess.run([sys.executable, "-m", "ground", "scenario", str(path), "--log-dir", str(tmp_path),
+                             "--run-name", "run", "--quiet", "--no-figures", "--spin", "0"], cwd=REPO,
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr + result.stdout
+    run = tmp_path / "run" / "intsmc"
+    events = [m for _, m in read_topic(run / "plant.mcap", "/plant/events") if m["kind"] == "SensorFaultEvent"]
+    assert [(round(e["t_s"], 6), e["sensor_fault"]["unit"], e["sensor_fault"]["type"]) for e in events] == [
+        (1.0, "gyro", "DELAYED"), (2.0, "gyro", "OK")]
+    assert json.loads((run / "run.json").read_text())["sensor_faults"][0]["type"] == "delayed"

@@ -22,6 +22,7 @@ import numpy as np
 
 from fc.jit import jit, quat_to_dcm, quat_to_euler
 from fc.state import Estimate
+from sitl_common.sim_protocol import FIELDS_ACCEL, FIELDS_ALL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG
 
 GRAVITY_NED_M_S2 = np.array([0.0, 0.0, 9.81])
 TWO_PI = 2.0 * 3.141592653589793  # as sitl_common.sim_protocol.rad_s_from_rpm computes it
@@ -38,14 +39,8 @@ _QUAT = _R.span("estimate_internal.quaternion").start
 _DCM = _R.span("estimate_internal.body_to_ned").start
 _BARO = _R.span("estimate_internal.abs_pressure_hpa").start  # then pressure altitude, temperature
 
-# HIL_SENSOR.fields_updated: which parts carry new data (MAVLink HIL_SENSOR_UPDATED_FLAGS). A part
-# not updated keeps its last value in the estimate (PX4's simulator bridge publishes only the
-# updated parts); a sensor fault in the plant clears them (docs/sensor-faults.md).
-FIELDS_ACCEL = 0x7
-FIELDS_GYRO = 0x38
-FIELDS_MAG = 0x1C0
-FIELDS_BARO = 0x1A00  # abs pressure, pressure altitude, temperature
-FIELDS_ALL = FIELDS_ACCEL | FIELDS_GYRO | FIELDS_MAG | FIELDS_BARO
+# HIL_SENSOR.fields_updated: a part not updated keeps its last value in the estimate (PX4's
+# simulator bridge publishes only the updated parts).
 FIELDS_IMU = FIELDS_ACCEL | FIELDS_GYRO  # what the controllers need every step
 
 

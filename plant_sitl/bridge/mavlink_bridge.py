@@ -60,6 +60,11 @@ from sitl_common.mavlink_frames import FrameDecoder, FrameEncoder, note_received
 from sitl_common.mavlink_io import make_codec, mavlink, parse_datagram, statustext_messages
 from sitl_common.sim_protocol import (
     ARMED_MODE_FLAG,
+    FIELDS_ACCEL,
+    FIELDS_ALL,
+    FIELDS_BARO,
+    FIELDS_GYRO,
+    FIELDS_MAG,
     HIL_ACTUATOR_CONTROLS,
     HIL_GPS,
     HIL_SENSOR,
@@ -78,12 +83,13 @@ from sitl_common.sim_protocol import (
     SYSTEM_ID,
 )
 
-# HIL_SENSOR.fields_updated: accel 0x7 | gyro 0x38 | mag 0x1C0 | abs pressure, pressure alt,
-# temperature 0x1A00 (docs/connecting.md, "Simulator link").
-HIL_SENSOR_FIELDS = 0x7 | 0x38 | 0x1C0 | 0x1A00
+# HIL_SENSOR.fields_updated: accel, gyro, mag, abs pressure, pressure alt, temperature
+# (docs/connecting.md, "Simulator link").
+HIL_SENSOR_FIELDS = FIELDS_ALL
 # fields_updated for each combination of updated parts (SensorReadings.updated: a sensor fault
 # clears some; docs/sensor-faults.md).
-_PART_BITS = ((UPDATED_ACCEL, 0x7), (UPDATED_GYRO, 0x38), (UPDATED_MAG, 0x1C0), (UPDATED_BARO, 0x1A00))
+_PART_BITS = ((UPDATED_ACCEL, FIELDS_ACCEL), (UPDATED_GYRO, FIELDS_GYRO), (UPDATED_MAG, FIELDS_MAG),
+              (UPDATED_BARO, FIELDS_BARO))
 FIELDS_FOR_UPDATED = tuple(float(sum(bits for part, bits in _PART_BITS if updated & part))
                            for updated in range(UPDATED_ALL + 1))
 assert FIELDS_FOR_UPDATED[UPDATED_ALL] == HIL_SENSOR_FIELDS
