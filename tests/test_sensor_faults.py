@@ -282,28 +282,30 @@ def _terms(log_path, field: str) -> list[tuple[float, np.ndarray]]:
 
 
 def test_in_flight_gyro_garbage_reaches_the_incremental_terms_and_odometry_loss_lands(tmp_path):
-    """Hold at 2 m: a 0.1 s gyro GARBAGE burst goes straight into INTSMC's measured angular
+    """Hold at 2 m: a 0.25 s gyro GARBAGE burst goes straight into INTSMC's measured angular
     acceleration η̈0 (its incremental term) and is flagged; then the odometry goes OFF: the
     position-loss failsafe lands the vehicle on inertial dead reckoning and disarms it."""
-    with Stack(tmp_path, plant_args=IN_AIR_2M) as stack:
-        g = stack.gcs
+    with Stack(tmp_path, plant_args=IN_AIR_2M, fc_args=("--script-hold",)) as stack:
+        g = stack.gcs  # (the FC's clock held: every fault at an exact FC time, the run repeatable)
         bytewise_int(g.param_set("SYS_FAILURE_EN", 1, mavlink.MAV_PARAM_TYPE_INT32).param_value)
-        g.stream_position(50.0)
         assert g.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, FORCE).result == mavlink.MAV_RESULT_ACCEPTED
-        g.wait_fc_seconds(1.0)
+        g.advance(1.0)
         cursor = g.mark()
         t_on = _inject(g, U.FAILURE_UNIT_SENSOR_GYRO, T.FAILURE_TYPE_GARBAGE).result_param2 / 1000
-        g.wait_fc_seconds(0.1)
+        g.advance(0.25)
         t_off = _inject(g, U.FAILURE_UNIT_SENSOR_GYRO, T.FAILURE_TYPE_OK).result_param2 / 1000
+        g.advance(0.05)
         g.wait_statustext("Gyro #0 fail: INCONSISTENT", 5.0, since=cursor)
-        g.wait_fc_seconds(2.0)
+        g.advance(4.0)  # recovered and settled in Hold
         cursor = g.mark()
         t_loss = _inject(g, U.FAILURE_UNIT_SENSOR_VIO, T.FAILURE_TYPE_OFF).result_param2 / 1000
+        g.advance(0.3)
         g.wait_statustext("Vision position #0 fail: TIMEOUT", 5.0, since=cursor)
         g.wait_statustext("Local position lost: switching to Land", 5.0, since=cursor)
-        g.wait_mode(LAND, 5.0, cursor)
-        g.wait_for("HEARTBEAT", 60.0, lambda m: not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED, since=cursor)
-        texts = g.texts(cursor)
+        g.advance(15.0, timeout_s=120.0)  # 2 m at MPC_LAND_SPEED 0.7 m/s, the land detector, the disarm
+        hb = g.heartbeat_now()
+        assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    texts = g.texts(cursor)
     assert "Disarmed by landing" in " | ".join(texts), texts
     # Land held the point where the position was lost, on dead reckoning (the plant's truth).
     state = [(t * 1e-9, m) for t, m in read_topic(stack.plant.log_path, "/plant/state")]
@@ -311,8 +313,8 @@ def test_in_flight_gyro_garbage_reaches_the_incremental_terms_and_odometry_loss_
     final = state[-1][1]
     assert final["on_ground"] and not final["crashed"]
     drift = math.dist(final["position_ned_m"][:2], loss["position_ned_m"][:2])
-    # (0.13 m measured: dead reckoning starts from the last odometry, 0.1 s old when the timeout
-    # trips, propagated across that gap with the IMU of its end; the noise-free IMU adds little)
+    # (dead reckoning starts from the last odometry, 0.1 s old when the timeout trips, propagated
+    # across that gap with the IMU of its end; the noise-free IMU adds little over the landing)
     assert drift < 0.5
     ydd = _terms(stack.fc.log_path, "y_ddot_0")
     quiet = max(float(np.abs(v).max()) for t, v in ydd if t_on - 0.5 <= t < t_on)

@@ -18,11 +18,12 @@ PX4 judges its sensors in three ways, and so does this FC, on the data it receiv
   magnetic field norm outside `mag_norm_range` of the first one seen, a barometric altitude off
   the odometry's by more than `baro_gate_m` (from the offset of the first samples), a GPS
   position off the odometry's by more than `gps_gate_m`, an odometry position jumping further
-  than its velocity allows. An inconsistency must last `trip_checks` checks in a row to make
-  the sensor unhealthy and be absent `clear_checks` checks to clear it (hysteresis).
+  than its velocity allows. An inconsistency must be seen in `trip_checks` rounds in a row to
+  make the sensor unhealthy and be absent `clear_checks` rounds to clear it (hysteresis).
 
-Checks run every `check_period_us` of FC time (not every step: a fault-free step costs one
-comparison). A change of health is a STATUSTEXT ("Gyro #0 fail: STALE", "Gyro #0 ok"), logged
+Timeouts are checked every `check_period_us` of FC time (20 ms: a few attribute reads), the
+rest every `full_check_period_us` (100 ms; PX4's commander checks at 10 Hz too): a fault-free
+step costs one comparison, and the rounds about 2 µs per step on average (docs/benchmarks.md). A change of health is a STATUSTEXT ("Gyro #0 fail: STALE", "Gyro #0 ok"), logged
 like every text. The odometry unhealthy while flying is the position loss the commander's
 failsafe acts on (fc/vehicle/failsafe.py PositionLoss: Land), flown on inertial dead reckoning
 (fc/estimation/dead_reckoning.py).
@@ -49,7 +50,8 @@ ARMING_SENSORS = ("gyro", "accel", "mag", "baro", "odometry")
 
 @dataclass(frozen=True)
 class SensorCheckConfig:
-    check_period_us: int = 20_000  # 50 Hz
+    check_period_us: int = 20_000  # timeouts, 50 Hz
+    full_check_period_us: int = 100_000  # staleness and consistency, 10 Hz
     # PX4's DataValidator flags a value repeated for 100 samples; at its 250 Hz IMU rate 0.4 s,
     # here 0.2 s of FC time (100 steps at 500 Hz).
     stale_window_us: int = 200_000
@@ -65,8 +67,8 @@ class SensorCheckConfig:
     baro_gate_m: float = 5.0
     gps_gate_m: float = 5.0
     odometry_jump_m: float = 0.5  # beyond |V| Δt between two checks
-    trip_checks: int = 3
-    clear_checks: int = 10
+    trip_checks: int = 2  # two full rounds in a row: 0.1–0.2 s
+    clear_checks: int = 10  # 1 s
     # How far each witness must move over the window for a frozen value to count as stale
     # (largest component change): quaternion components, m/s, m, m, rad/s.
     witness_moved: tuple[tuple[str, float], ...] = (
@@ -109,11 +111,12 @@ class SensorChecks:
         self._events: list[tuple[str, str]] = []
         self._mag_norm0: float | None = None
         self._baro_offset: float | None = None
-        self._odometry_prev: tuple[int, np.ndarray] | None = None
+        self._odometry_prev: tuple[int, tuple] | None = None
         self._odometry_value: tuple = ()
-        # The last odometry pose accepted (time, quaternion, NED velocity, position): where dead
-        # reckoning starts when the odometry is lost or rejected.
-        self.good_pose: tuple[int, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._good_odometry: tuple[int, tuple] | None = None
+        self._moved = dict(config.witness_moved)
+        self._full_due_us = 0
+        self._sound = False
         self.checks = 0
 
     # ------------------------------------------------------------------ results
@@ -148,13 +151,38 @@ class SensorChecks:
         return events
 
     # ------------------------------------------------------------------ the check
+    @property
+    def good_pose(self) -> tuple[int, np.ndarray, np.ndarray, np.ndarray] | None:
+        """The last odometry accepted (time, unit quaternion, NED velocity, position): where dead
+        reckoning starts when the odometry is lost or rejected; None before any."""
+        if self._good_odometry is None:
+            return None
+        from fc.jit import quat_to_dcm
+
+        t, v = self._good_odometry
+        q = np.array(v[3:7])
+        q /= math.sqrt(float(q @ q))
+        return t, q, quat_to_dcm(q) @ np.array(v[7:10]), np.array(v[0:3])
+
     def run(self, now_us: int) -> None:
-        """One round of checks at FC time `now_us` (the caller runs it every check period)."""
-        self.due_us = now_us + self.config.check_period_us
+        """One round at FC time `now_us` (the caller runs it every `check_period_us`): the
+        timeouts, and every `full_check_period_us` everything."""
+        c = self.config
+        self.due_us = now_us + c.check_period_us
         self.checks += 1
         est = self.estimator
         e = est.estimate
-        c = self.config
+        if now_us < self._full_due_us:
+            for name, last_us, timeout_us in (
+                    ("gyro", est.sensor_part_us(1), c.imu_timeout_us), ("accel", est.sensor_part_us(0), c.imu_timeout_us),
+                    ("mag", est.sensor_part_us(2) if self.raw is not None else -1, c.mag_timeout_us),
+                    ("baro", est.sensor_part_us(3), c.baro_timeout_us), ("gps", e.last_gps_us, c.gps_timeout_us),
+                    ("odometry", e.last_odometry_us, c.odometry_timeout_us)):
+                st = self._states[name]
+                if last_us >= 0 and st.health is not Health.UNHEALTHY and now_us - last_us > timeout_us:
+                    self._set(name, st, "TIMEOUT")
+            return
+        self._full_due_us = now_us + c.full_check_period_us
         raw = self.raw
         odometry_new = e.last_odometry_us == e.time_us and e.last_odometry_us >= 0
         # what each sensor shows now, and its witness
@@ -182,7 +210,7 @@ class SensorChecks:
         }
         inconsistent = self._consistency(e, odometry_new, mag)
         odometry_problem = "odometry" in inconsistent
-        moved = dict(c.witness_moved)
+        moved = self._moved
         for name, (value, witness, last_us, timeout_us, window_us) in values.items():
             st = self._states[name]
             if last_us < 0:
@@ -193,17 +221,15 @@ class SensorChecks:
             if now_us - last_us > timeout_us:
                 reason = "TIMEOUT"
             else:
+                # (a witness from the odometry counts only while the estimate is the odometry's)
+                if name != "odometry" and not self._sound:
+                    witness = ()
                 reason = self._stale(st, value, witness, now_us, window_us, moved[name])
                 if reason is None:
                     reason = self._hysteresis(st, inconsistent.get(name))
             self._set(name, st, reason)
         if odometry_new and not odometry_problem and self.healthy("odometry") and self._odometry_value:
-            p, q, v_body = (np.array(self._odometry_value[0:3]), np.array(self._odometry_value[3:7]),
-                            np.array(self._odometry_value[7:10]))
-            q = q / np.linalg.norm(q)
-            from fc.jit import quat_to_dcm
-
-            self.good_pose = (e.last_odometry_us, q, quat_to_dcm(q) @ v_body, p)
+            self._good_odometry = (e.last_odometry_us, self._odometry_value)
 
     def _stale(self, st: _State, value, witness, now_us: int, window_us: int, moved: float) -> str | None:
         if value != st.last_value:
@@ -236,22 +262,22 @@ class SensorChecks:
         # the odometry against itself: a jump its velocity cannot explain
         t = e.last_odometry_us
         if odometry_new:
-            p = np.array(self._odometry_value[0:3])
+            p = self._odometry_value[0:3]
             prev = self._odometry_prev
             if prev is not None and t > prev[0]:
                 dt = (t - prev[0]) * 1e-6
-                jump = float(np.linalg.norm(p - prev[1]))
-                if jump > c.odometry_jump_m + float(np.linalg.norm(e.velocity_ned_m_s)) * dt:
+                jump = math.dist(p, prev[1])
+                if jump > c.odometry_jump_m + math.sqrt(sum(v * v for v in self._odometry_value[7:10])) * dt:
                     out["odometry"] = f"JUMP {jump:.1f} m"
             self._odometry_prev = (t, p)
-        odometry_sound = ("odometry" not in out and self._states["odometry"].reason is None
-                          and e.last_odometry_us >= 0 and e.time_us - e.last_odometry_us <= c.odometry_timeout_us)
+        odometry_sound = "odometry" not in out and self._odometry_sound(e)
+        self._sound = odometry_sound
         if raw is not None and odometry_new and odometry_sound:
-            odo_rate = raw.values[raw.odometry_rates:raw.odometry_rates + 3]
-            diff = float(np.linalg.norm(e.rate_body_rad_s - odo_rate))
+            odo_rate = raw.values[raw.odometry_rates:raw.odometry_rates + 3].tolist()
+            diff = math.dist(e.rate_body_rad_s.tolist(), odo_rate)
             if diff > c.rate_gate_rad_s:
                 out["gyro"] = f"INCONSISTENT {diff:.1f} rad/s"
-        f = float(np.linalg.norm(e.specific_force_body_m_s2))
+        f = math.sqrt(sum(v * v for v in e.specific_force_body_m_s2.tolist()))
         if f > c.accel_max_m_s2:
             out["accel"] = f"RANGE {f:.0f} m/s^2"
         if mag is not None and self.estimator.sensor_part_us(2) == e.time_us:
@@ -275,6 +301,11 @@ class SensorChecks:
             if off > c.gps_gate_m:
                 out["gps"] = f"INCONSISTENT {off:.0f} m"
         return out
+
+    def _odometry_sound(self, e) -> bool:
+        """The odometry healthy and fresh: the estimate's pose is its, not dead reckoning's."""
+        return (self._states["odometry"].reason is None and e.last_odometry_us >= 0
+                and e.time_us - e.last_odometry_us <= self.config.odometry_timeout_us)
 
     def _set(self, name: str, st: _State, reason: str | None) -> None:
         health = Health.HEALTHY if reason is None else Health.UNHEALTHY

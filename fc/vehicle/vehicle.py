@@ -289,10 +289,13 @@ class Vehicle:
         commander = self.commander
         lost = commander.armed and checks.reason("odometry") is not None
         dr = self.dead_reckoning
-        if lost and not dr.active and checks.good_pose is not None:
+        if lost and not dr.active and (checks.reason("odometry") == "TIMEOUT" or checks.good_pose is not None):
             est = self.estimator.estimate
-            t0, q, v, p = checks.good_pose
-            est.quaternion[:], est.velocity_ned_m_s[:], est.position_ned_m[:] = q, v, p
+            if checks.reason("odometry") == "TIMEOUT":  # none arrived since: the estimate holds the last one
+                t0 = est.last_odometry_us
+            else:  # stale or rejected: from the last the checks accepted
+                t0, q, v, p = checks.good_pose
+                est.quaternion[:], est.velocity_ned_m_s[:], est.position_ned_m[:] = q, v, p
             dr.start(est, t0)
             self._event("critical", f"Vision position {checks.reason('odometry')}: dead reckoning on the IMU")
         elif dr.active and (not lost or not commander.armed):
