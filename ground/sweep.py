@@ -19,6 +19,7 @@ stack, one lockstep run per point, and tabulate what survived (docs/sweeps.md).
     low = 0.0                          # between `low` and `high` (both are flown first)
     high = 12.0
     tolerance = 0.5                    # scale = "log": geometric midpoints, tolerance a ratio
+                                       # step = 0.002: only multiples of it (whole control steps)
 
 Every point is checked before anything flies (unknown axes, typos, values out of range are
 refused with the axis and the value named). Each point's run lands in DIR/points/<id>/, where
@@ -69,25 +70,38 @@ class Bisection:
     """Search `axis` between `low` and `high` for where survival changes. Either end may be the
     surviving one (a gust survives low, a gain high); both are flown first. `scale` "linear"
     halves the interval until it is shorter than `tolerance`; "log" takes geometric midpoints
-    until high/low ≤ 1 + tolerance (gains, for which a ratio is the natural resolution)."""
+    until high/low ≤ 1 + tolerance (gains, for which a ratio is the natural resolution). `step`
+    > 0: the axis takes only multiples of it (a sensor latency in whole control steps), so each
+    midpoint is the multiple nearest to it, and an interval one step long is resolved."""
 
     axis: str
     low: float
     high: float
     tolerance: float
     scale: str = "linear"
+    step: float = 0.0
 
     def __post_init__(self) -> None:
         if self.scale not in ("linear", "log"):
             raise ConfigError(f"[bisect] scale must be \"linear\" or \"log\", got {self.scale!r}")
         if not (self.low < self.high and self.tolerance > 0) or (self.scale == "log" and self.low <= 0):
             raise ConfigError("[bisect] needs low < high, tolerance > 0 (and low > 0 on a log scale)")
+        if not (math.isfinite(self.step) and self.step >= 0):
+            raise ConfigError(f"[bisect] step must be a positive number (or absent), got {self.step!r}")
 
     def midpoint(self, a: float, b: float) -> float:
-        return math.sqrt(a * b) if self.scale == "log" else (a + b) / 2
+        middle = math.sqrt(a * b) if self.scale == "log" else (a + b) / 2
+        if self.step > 0:  # the nearest multiple strictly inside (a, b): resolved() says one exists
+            lo, hi = min(a, b), max(a, b)
+            k = min(max(round(middle / self.step), math.floor(lo / self.step + 1e-9) + 1),
+                    math.ceil(hi / self.step - 1e-9) - 1)
+            middle = round(k * self.step, 12)
+        return middle
 
     def resolved(self, a: float, b: float) -> bool:
         lo, hi = min(a, b), max(a, b)
+        if self.step > 0 and hi - lo <= self.step * (1 + 1e-9):
+            return True
         return hi / lo <= 1 + self.tolerance if self.scale == "log" else hi - lo <= self.tolerance
 
 
@@ -184,11 +198,11 @@ def load_spec(path: Path) -> SweepSpec:
     bisect = None
     if "bisect" in data:
         b = data["bisect"]
-        if set(b) - {"axis", "low", "high", "tolerance", "scale"} or not isinstance(b.get("axis"), str):
-            raise ConfigError(f"{path}: [bisect] takes axis, low, high, tolerance, scale")
+        if set(b) - {"axis", "low", "high", "tolerance", "scale", "step"} or not isinstance(b.get("axis"), str):
+            raise ConfigError(f"{path}: [bisect] takes axis, low, high, tolerance, scale, step")
         try:
             bisect = Bisection(b["axis"], float(b["low"]), float(b["high"]), float(b["tolerance"]),
-                               str(b.get("scale", "linear")))
+                               str(b.get("scale", "linear")), float(b.get("step", 0.0)))
         except (KeyError, TypeError, ValueError):
             raise ConfigError(f"{path}: [bisect] needs numbers low, high and tolerance") from None
         except ConfigError as exc:

@@ -340,11 +340,14 @@ class PlantLog:
         """The scene when due, then the queued records into the file when due
         (McapLog.drain_queue_if_due; the live view's turn too): called right after the sensors
         are sent, so the work overlaps the flight controller's turn."""
+        self._scene_if_due()
+        self.mcap.drain_queue_if_due(self._time_ns())
+
+    def _scene_if_due(self) -> None:
         step = self.sim.step_index
         if step % self.scene_every == 0 and step != self._scene_step:
             self._scene_step = step
             self.scene()
-        self.mcap.drain_queue_if_due(self._time_ns())
 
     def scene(self) -> None:
         """The vehicle (μ colours, thrust arrows of the nominal μ k ω² of each rotor), each
@@ -364,10 +367,12 @@ class PlantLog:
     def close(self) -> None:
         try:
             if not self.mcap.closed:
-                # The unfinished last segment is not written: a lockstep plant is stopped at a
-                # moment that differs run to run, and its log must not (the full segments every
-                # PATH_SEGMENT_S carry the path; at most the last 0.5 s is not drawn).
-                pass
+                # A lockstep plant is stopped at a moment that differs run to run, and its log
+                # must not: the scene of the last step logged is drawn if it is due (the flush
+                # after the sensors' send may not have run before the stop), and the unfinished
+                # last path segment is not written (the full segments every PATH_SEGMENT_S carry
+                # the path; at most its last 0.5 s is not drawn).
+                self._scene_if_due()
         finally:
             self.mcap.close()
 

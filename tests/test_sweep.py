@@ -113,3 +113,11 @@ def test_bisection_brackets_the_boundary_within_its_tolerance():
 def test_shipped_sweep_files_plan(tmp_path):
     for path in sorted((REPO / "sweeps").glob("*.toml")):
         assert plan_points(load_spec(path)), path
+
+
+def test_a_stepped_bisection_flies_only_multiples_of_its_step():
+    """A latency is a whole number of control steps: midpoints snap to the nearest multiple
+    strictly inside the interval, and an interval one step long is resolved."""
+    b = Bisection("plant.sensors.latency_s", 0.0, 0.02, 0.001, step=0.002)
+    assert b.midpoint(0.01, 0.02) == 0.016 and b.midpoint(0.0, 0.02) == 0.01 and b.midpoint(0.014, 0.018) == 0.016
+    assert b.resolved(0.014, 0.016) and not b.resolved(0.014, 0.018)
