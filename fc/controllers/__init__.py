@@ -8,6 +8,8 @@
       rotational loop alone                                               → `sliding_mode`
     baseline: INDI in both loops (Smeur, Chu, de Croon 2016)              → `indi`
     baseline: PX4's cascade (position P, velocity PID, attitude P, rate PID) → `pid`
+    the baselines' compiled steps (one fused kernel each), the law codes
+      the FC's steady step runs, the shared rotor-limit kernels           → `compiled`
     the baselines' parameters as data                                     → `specs/*.toml`
 """
 
