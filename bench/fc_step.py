@@ -202,7 +202,7 @@ def controller_steps(steps: int = 300, repeats: int = 5) -> dict[str, float]:
     import numpy as np
 
     from ground.trajectories import Spiral
-    from harness.inprocess import controller_step
+    from harness.inprocess import controller_step, sense
     from plant_sitl.config import PlantConfig, StartConfig
     from plant_sitl.simulator import Simulator
     from fc.estimation.estimator import Estimator
@@ -223,18 +223,7 @@ def controller_steps(steps: int = 300, repeats: int = 5) -> dict[str, float]:
         for key, (sim, estimator, ref, step, trajectory) in flights.items():
             spent = 0.0
             for _ in range(steps):
-                r, t_us = sim.readings, sim.time_us
-                estimator.update_imu(t_us, r.accel_body_m_s2, r.gyro_body_rad_s)
-                o = r.odometry
-                estimator.update_odometry(t_us, o.position_ned_m, o.quaternion, o.velocity_body_frd_m_s)
-                for i in range(4):
-                    estimator.update_rotor_speed(t_us, i, r.rotor_speeds_rad_s[i])
-                est = estimator.finish_step()
-                s = trajectory.sample(sim.time_s)
-                ref.position_ned_m[:], ref.velocity_ned_m_s[:], ref.accel_ned_m_s2[:] = (
-                    s.position_ned_m, s.velocity_ned_m_s, s.accel_ned_m_s2)
-                ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_accel_rad_s2 = s.yaw_rad, s.yaw_rate_rad_s, s.yaw_accel_rad_s2
-                est.time_us = t_us
+                est, _ = sense(sim, estimator, trajectory, ref)
                 t0 = clock()
                 w = step.step(est, ref)
                 spent += clock() - t0

@@ -65,6 +65,26 @@ def controller_step(spec: str, period_s: float = 0.002, params: dict | None = No
     return GuardedController.build(choice.cls, setup, lambda: cascade, notify, 0.0, 1)
 
 
+def sense(sim: Simulator, estimator: Estimator, trajectory, ref: Reference):
+    """One in-process step's inputs, as the FC builds them from the plant's messages: the
+    simulator's readings into the estimator (IMU, odometry, rotor speeds), and the trajectory's
+    sample at the simulator's time into `ref`. Returns the estimate and the sample."""
+    r, t_us = sim.readings, sim.time_us
+    estimator.update_imu(t_us, r.accel_body_m_s2, r.gyro_body_rad_s)
+    o = r.odometry
+    estimator.update_odometry(t_us, o.position_ned_m, o.quaternion, o.velocity_body_frd_m_s)
+    for i in range(4):
+        estimator.update_rotor_speed(t_us, i, r.rotor_speeds_rad_s[i])
+    est = estimator.finish_step()
+    s = trajectory.sample(sim.time_s)
+    ref.position_ned_m[:] = s.position_ned_m
+    ref.velocity_ned_m_s[:] = s.velocity_ned_m_s
+    ref.accel_ned_m_s2[:] = s.accel_ned_m_s2
+    ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_accel_rad_s2 = s.yaw_rad, s.yaw_rate_rad_s, s.yaw_accel_rad_s2
+    est.time_us = t_us
+    return est, s
+
+
 def fly(trajectory, cascade_config: CascadeConfig | str, duration_s: float, *, initial_error_m=(0.0, 0.0, 0.0),
         gusts: bool = False, faults=(), period_s: float = 0.002, params: dict | None = None,
         library: bool = False, record_signals: bool = False) -> Trace:
@@ -85,20 +105,7 @@ def fly(trajectory, cascade_config: CascadeConfig | str, duration_s: float, *, i
     ref = Reference()
     trace = Trace()
     for _ in range(round(duration_s / period_s)):
-        r = sim.readings
-        t_us = sim.time_us
-        estimator.update_imu(t_us, r.accel_body_m_s2, r.gyro_body_rad_s)
-        o = r.odometry
-        estimator.update_odometry(t_us, o.position_ned_m, o.quaternion, o.velocity_body_frd_m_s)
-        for i in range(4):
-            estimator.update_rotor_speed(t_us, i, r.rotor_speeds_rad_s[i])
-        est = estimator.finish_step()
-        s = trajectory.sample(sim.time_s)
-        ref.position_ned_m[:] = s.position_ned_m
-        ref.velocity_ned_m_s[:] = s.velocity_ned_m_s
-        ref.accel_ned_m_s2[:] = s.accel_ned_m_s2
-        ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_accel_rad_s2 = s.yaw_rad, s.yaw_rate_rad_s, s.yaw_accel_rad_s2
-        est.time_us = t_us
+        est, s = sense(sim, estimator, trajectory, ref)
         w = cascade.step(est, ref)
         trace.time_s.append(sim.time_s)
         trace.position_error_m.append(est.position_ned_m - s.position_ned_m)
