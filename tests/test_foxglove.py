@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import contextlib
 import json
 import struct
 import subprocess
@@ -43,6 +44,8 @@ class LiveClient(threading.Thread):
         self.connected = threading.Event()
         self.stop_event = threading.Event()
         self.error: BaseException | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._ws = None
 
     def run(self) -> None:
         try:
@@ -57,13 +60,15 @@ class LiveClient(threading.Thread):
         async with websockets.connect(self.url, subprotocols=["foxglove.sdk.v1"], max_size=None,
                                       open_timeout=10) as ws:
             self.subprotocol = ws.subprotocol
+            self._loop, self._ws = asyncio.get_running_loop(), ws
             self.connected.set()
+            if self.stop_event.is_set():
+                return
             subscriptions: dict[int, int] = {}
-            while not self.stop_event.is_set():
-                try:
-                    frame = await asyncio.wait_for(ws.recv(), 0.2)
-                except TimeoutError:
-                    continue
+            # (One recv per frame, no timeout task each: the client is the stand-in viewer
+            # bench/live_view.py measures beside the stack, so it should cost what a viewer costs.
+            # stop() closes the connection from outside, which ends the loop.)
+            async for frame in ws:
                 if isinstance(frame, str):
                     op = json.loads(frame)
                     if op["op"] == "advertise":
@@ -81,9 +86,15 @@ class LiveClient(threading.Thread):
                         return  # disconnect mid-run
                 elif frame[0] == 0x02:  # Time
                     self.times.append(struct.unpack_from("<Q", frame, 1)[0])
+            if not self.stop_event.is_set():
+                raise ConnectionError("the live server closed the connection")
 
     def stop(self) -> None:
         self.stop_event.set()
+        loop, ws = self._loop, self._ws
+        if loop is not None and ws is not None:
+            with contextlib.suppress(RuntimeError):  # the loop has ended already
+                asyncio.run_coroutine_threadsafe(ws.close(), loop)
         self.join(timeout=10)
 
     def by_topic(self) -> dict[str, list[tuple[int, bytes]]]:
@@ -135,7 +146,7 @@ def live_run(tmp_path_factory):
         deadline = time.monotonic() + 20
         expected = {t for name in FILES for t in LogFile(base / "live" / name).topics()
                     if LogFile(base / "live" / name).count(t)}
-        while time.monotonic() < deadline and not expected <= set(late.by_topic()):
+        while time.monotonic() < deadline and late.is_alive() and not expected <= set(late.by_topic()):
             time.sleep(0.2)
         time.sleep(0.5)
         late.stop()
@@ -363,9 +374,9 @@ def test_an_interactive_session_is_watched_at_one_url(tmp_path):
         assert client.connected.wait(15) and client.error is None, client.error
         deadline = time.monotonic() + 120
         wanted = {"/plant/state", "/fc/control", "/plant/scene/vehicle", "/tf"}
-        while time.monotonic() < deadline and not wanted <= set(client.by_topic()):
+        while time.monotonic() < deadline and client.is_alive() and not wanted <= set(client.by_topic()):
             time.sleep(0.2)
-        assert wanted <= set(client.by_topic()), (sorted(client.by_topic()), plant.stderr(), fc.stderr())
+        assert wanted <= set(client.by_topic()), (client.error, sorted(client.by_topic()), plant.stderr(), fc.stderr())
     finally:
         if client is not None:
             client.stop()
