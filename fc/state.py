@@ -212,6 +212,11 @@ class Reference:
         values[_ATT_MODE + 3] = thrust_per_mass_m_s2
 
     @property
+    def attitude_vector(self) -> np.ndarray:
+        """The setpoint as the kernels read it: a view of (mode, φ, θ, T/m)."""
+        return self.values[_ATT_MODE:_ATT_MODE + 4]
+
+    @property
     def attitude_setpoint(self) -> tuple[float, float, float]:
         """(φ, θ, T/m) of the attitude setpoint in force (meaningful in modes 1 and 2)."""
         values = self.values

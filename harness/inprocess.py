@@ -6,6 +6,7 @@ docs/controller.md). The scenarios themselves fly the three-process stack (`grou
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,6 +31,7 @@ class Trace:
     position_error_m: list[np.ndarray] = field(default_factory=list)
     sliding_outer: list[np.ndarray] = field(default_factory=list)
     rotor_cmd: list[np.ndarray] = field(default_factory=list)
+    euler_rad: list[np.ndarray] = field(default_factory=list)  # the estimate's (φ, θ, ψ)
     signals: list[np.ndarray] = field(default_factory=list)  # the bus of the paper's symbols, with `record_signals`
     crashed_at_s: float | None = None
 
@@ -87,10 +89,13 @@ def sense(sim: Simulator, estimator: Estimator, trajectory, ref: Reference):
 
 def fly(trajectory, cascade_config: CascadeConfig | str, duration_s: float, *, initial_error_m=(0.0, 0.0, 0.0),
         gusts: bool = False, faults=(), period_s: float = 0.002, params: dict | None = None,
-        library: bool = False, record_signals: bool = False) -> Trace:
+        library: bool = False, record_signals: bool = False,
+        attitude: Callable[[float], tuple[int, float, float, float]] | None = None) -> Trace:
     """Fly `trajectory` with the cascade of `cascade_config`, or with the controller a name or
     module:Class gives (`controller_step`, with `params` and `library`). `record_signals`: keep
-    every step's diagnostics vector (fc.quadrotor.cascade.DIAGNOSTICS) in the trace."""
+    every step's diagnostics vector (fc.quadrotor.cascade.DIAGNOSTICS) in the trace.
+    `attitude`: simulated time [s] → the attitude setpoint then in force, (mode, φ [rad],
+    θ [rad], T/m [m/s²]) as `Reference.set_attitude` takes it."""
     start = trajectory.sample(0.0).position_ned_m + np.asarray(initial_error_m, dtype=float)
     plant = PlantConfig(start=StartConfig(in_air=True, position_ned_m=tuple(float(v) for v in start)),
                         wind=WindConfig(gusts=paper_gusts() if gusts else ()))
@@ -106,12 +111,15 @@ def fly(trajectory, cascade_config: CascadeConfig | str, duration_s: float, *, i
     trace = Trace()
     for _ in range(round(duration_s / period_s)):
         est, s = sense(sim, estimator, trajectory, ref)
+        if attitude is not None:
+            ref.set_attitude(*attitude(sim.time_s))
         w = cascade.step(est, ref)
         trace.time_s.append(sim.time_s)
         trace.position_error_m.append(est.position_ned_m - s.position_ned_m)
         trace.sliding_outer.append(cascade.translational.out.s.copy() if isinstance(cascade, Cascade) else
                                    np.full(3, np.nan))
         trace.rotor_cmd.append(w.copy())
+        trace.euler_rad.append(est.euler_rad.copy())
         if record_signals:
             bus = cascade._signals.values if isinstance(cascade, GuardedController) else cascade.diagnostics
             trace.signals.append(bus.copy())

@@ -347,3 +347,36 @@ def test_arming_is_refused_with_a_controller_failing_its_self_check_and_switchin
         g.advance(0.05)
         assert bytewise_int(echo.param_value) == 0  # refused: the value stays
         assert any("switching controller while armed is refused" in x for x in g.texts(mark))
+
+
+
+def _attitude_setpoints(t_s: float) -> tuple[int, float, float, float]:
+    """Position control, then an 8° roll with the thrust that holds the weight (mode 1), then
+    Altitude mode at −6° pitch (mode 2), then position control again."""
+    from fc.state import ATTITUDE_MODE_ALTITUDE, ATTITUDE_MODE_ATTITUDE, ATTITUDE_MODE_POSITION
+
+    if 0.5 <= t_s < 1.2:
+        return ATTITUDE_MODE_ATTITUDE, math.radians(8.0), 0.0, 9.81 / math.cos(math.radians(8.0))
+    if 1.2 <= t_s < 1.9:
+        return ATTITUDE_MODE_ALTITUDE, 0.0, math.radians(-6.0), math.nan
+    return ATTITUDE_MODE_POSITION, 0.0, 0.0, 0.0
+
+
+@pytest.mark.parametrize("spec", ["indi", "pid"])
+def test_each_baseline_flies_attitude_setpoints_and_its_compiled_step_keeps_the_bits(spec):
+    """Offboard attitude setpoints and Altitude mode reach a baseline's attitude loop as they reach
+    the cascade's (`setpoint_acceleration_kernel`): the commanded roll, then pitch, is held
+    within 3° (ATTITUDE_TOL of tests/test_fc_guidance.py) in the last 0.3 s of each, the other
+    axis level; and the fused kernel gives its Python classes' bits through every mode change."""
+    from ground.trajectories import Spiral
+    from harness.inprocess import fly
+
+    compiled, library = (fly(Spiral(), spec, 2.4, record_signals=True, library=lib, attitude=_attitude_setpoints)
+                         for lib in (False, True))
+    assert compiled.crashed_at_s is None
+    assert np.array_equal(np.array(compiled.rotor_cmd), np.array(library.rotor_cmd))
+    assert np.array_equal(np.array(compiled.signals), np.array(library.signals), equal_nan=True)
+    t, euler = np.array(compiled.time_s), np.degrees(np.array(compiled.euler_rad))
+    rolled, pitched = (t >= 0.9) & (t < 1.2), (t >= 1.6) & (t < 1.9)
+    assert np.abs(euler[rolled, 0] - 8.0).max() < 3.0 and np.abs(euler[rolled, 1]).max() < 3.0
+    assert np.abs(euler[pitched, 1] + 6.0).max() < 3.0 and np.abs(euler[pitched, 0]).max() < 3.0

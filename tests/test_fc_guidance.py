@@ -150,10 +150,11 @@ def _settled_in_air(g) -> float:
     return g.latest("ATTITUDE").yaw
 
 
-@pytest.mark.parametrize("controller", ["intsmc", "vhg-ntsmc"])
+@pytest.mark.parametrize("controller", ["intsmc", "vhg-ntsmc", "indi", "pid"])
 def test_offboard_attitude_and_body_rate_setpoints_are_flown_by_the_inner_loop(tmp_path, controller):
-    """MAVSDK's set_attitude (type_mask 7) then set_attitude_rate (128) in Offboard, for INTSMC and
-    the NTSMC law (with the §4.4 gains that make it hold a tilt): a 10° roll
+    """MAVSDK's set_attitude (type_mask 7) then set_attitude_rate (128) in Offboard, for INTSMC,
+    the NTSMC law (with the §4.4 gains that make it hold a tilt) and both baselines (INDI, PX4's
+    cascade: their attitude loops take the setpoint as their outer loops' output): a 10° roll
     with the thrust that holds the weight is tracked within ATTITUDE_TOL_RAD, the vehicle
     accelerates to its right (not forward) at no more than g·tan 10° and keeps its height; a
     roll rate of −0.35 rad/s for 0.5 s brings it back level, where zero rates hold it."""
@@ -184,7 +185,13 @@ def test_offboard_attitude_and_body_rate_setpoints_are_flown_by_the_inner_loop(t
     # at ~2.5 m/s a third here); none along the heading.
     assert 0.0 < right < 1.05 * 9.81 * math.tan(roll), accel
     assert abs(forward) < 0.1 * 9.81 * math.tan(roll), accel
-    assert np.abs(v[late, 2]).max() < 0.3  # the thrust holds the weight at the tilt
+    if controller != "pid":
+        # The thrust holds the weight at the tilt: the incremental laws close the loop on T/m (the
+        # measured specific force). PX4's cascade turns T/m into rotor speeds through its model
+        # alone, as PX4 does (no thrust feedback in offboard attitude): what the identified
+        # aerodynamics take from the thrust at the sideways speed (Ct(α, μ), H-forces:
+        # docs/plant.md) makes it sink, 0.5 m/s² here, as they would PX4's.
+        assert np.abs(v[late, 2]).max() < 0.3
     assert max(abs(m.roll) for m in level) < ATTITUDE_TOL_RAD
     assert max(abs(math.remainder(m.yaw - yaw, 2 * math.pi)) for m in level) < ATTITUDE_TOL_RAD
 
@@ -223,17 +230,18 @@ def test_altitude_mode_tilts_with_the_sticks_and_holds_the_height(tmp_path):
 def test_attitude_setpoints_that_cannot_be_flown_are_refused_with_the_reason(tmp_path):
     """Refused, each with one STATUSTEXT, nothing flown: a thrust outside [0, 1], the throttle
     ignored (PX4 would command zero thrust), neither attitude nor rates, and any attitude
-    setpoint (or Altitude mode) while a controller with a position interface only flies."""
-    with Stack(tmp_path, fc_args=("--script-hold", "--controller", "indi")) as stack:
+    setpoint (or Altitude mode) while a controller with a position interface only flies (a user's
+    controller that does not declare `attitude_setpoints`: examples/pd_controller.py)."""
+    with Stack(tmp_path, fc_args=("--script-hold", "--controller", "examples.pd_controller:PDController")) as stack:
         g = stack.gcs
         g.advance(0.1)
         cursor = g.mark()
         g.attitude_target(0.0, 0.0, 0.0, HOVER_THRUST)
         g.advance(0.1)
-        g.wait_statustext("Setpoint rejected: controller indi takes position setpoints only", since=cursor)
+        g.wait_statustext("Setpoint rejected: controller pd-example takes position setpoints only", since=cursor)
         cursor = g.mark()
         g.set_mode(ALTCTL)
-        g.wait_statustext("Altitude mode refused: controller indi takes position setpoints only", since=cursor)
+        g.wait_statustext("Altitude mode refused: controller pd-example takes position setpoints only", since=cursor)
         assert g.heartbeat_now().custom_mode != ALTCTL
     with Stack(tmp_path / "intsmc", fc_args=("--script-hold",)) as stack:
         g = stack.gcs

@@ -51,9 +51,10 @@ from fc.jit import jit
 from fc.params.table import load_group
 from fc.quadrotor.attitude_filter import AttitudeCommandFilter
 from fc.quadrotor.cascade import DIAGNOSTICS, attitude_command_kernel
-from fc.quadrotor.command_conversion import CommandConversionConfig, CommandConverter
+from fc.quadrotor.command_conversion import CommandConversionConfig, CommandConverter, setpoint_acceleration_kernel
 from fc.quadrotor.rotational import inner_loop_signals
 from fc.smc.effectiveness import solve_effectiveness_kernel
+from fc.state import ATTITUDE_MODE_ATTITUDE
 from sitl_common.records import Bus, Field, Record
 
 SPECS = Path(__file__).resolve().parent / "specs"
@@ -142,6 +143,7 @@ class INDIController(Controller):
 
     name = "indi"
     compiled = True
+    attitude_setpoints = True  # an attitude setpoint replaces the outer loop's u_tr (`setpoint_acceleration_kernel`)
     parameters = INDIAttitude.parameters
 
     def __init__(self, setup: ControllerSetup) -> None:
@@ -175,9 +177,14 @@ class INDIController(Controller):
         if self._engage:  # the command filter starts at the measured attitude, at rest
             self.filter.reset(est.euler_rad[:2])
             self._engage = False
-        indi_outer_kernel(est.position_ned_m, est.velocity_ned_m_s, ref.position_ned_m, ref.velocity_ned_m_s,
-                          ref.accel_ned_m_s2, est.accel_ned_m_s2, t.thrust_vector_0, t.accel_ned_0, self.kp, self.kd,
-                          self.e, self.e_dot, self.u_tr, self.eps_outer)
+        if ref.attitude_mode == ATTITUDE_MODE_ATTITUDE:  # the setpoint stands in for the outer loop
+            for signal in (self.e, self.e_dot, self.eps_outer):
+                signal[:] = math.nan  # ("does not apply", as the cascade logs it)
+        else:
+            indi_outer_kernel(est.position_ned_m, est.velocity_ned_m_s, ref.position_ned_m, ref.velocity_ned_m_s,
+                              ref.accel_ned_m_s2, est.accel_ned_m_s2, t.thrust_vector_0, t.accel_ned_0, self.kp,
+                              self.kd, self.e, self.e_dot, self.u_tr, self.eps_outer)
+        setpoint_acceleration_kernel(ref.attitude_vector, est.euler_rad[2], self.converter.tan_max_tilt, self.u_tr)
         filt = self.filter
         attitude_command_kernel(self.u_tr, est.euler_rad[2], self.mass_kg, self.converter.tan_max_tilt,
                                 self.converter.min_up, filt.ad, filt.bd, filt.a, filt.b, ref.yaw_rad, ref.yaw_rate_rad_s,
@@ -251,7 +258,7 @@ def indi_kernel(est, ref, io, diag, mem, c):
     """One step of `INDIController` (the same kernels in the same order), all state in `mem`,
     the signals in `diag` (fc/controllers/compiled.py has the signature)."""
     p, v, eu, om, f, acc, w, dcm = io[0], io[1], io[2], io[3], io[4], io[5], io[6], io[7]
-    rp, rv, ra, ryaw, ryaw_rate, ryaw_accel = io[8], io[9], io[10], io[11], io[12], io[13]
+    rp, rv, ra, ryaw, ryaw_rate, ryaw_accel, ratt = io[8], io[9], io[10], io[11], io[12], io[13], io[14]
     euler = est[eu:eu + 3]
     filtered = mem[_S_FILTERED:_S_FILTERED + TERMS_SIZE]
     raw = mem[_S_RAW:_S_RAW + TERMS_SIZE]
@@ -272,9 +279,17 @@ def indi_kernel(est, ref, io, diag, mem, c):
     mem[_S_HAVE_RATE] = 1.0
     mem[_S_INITIALISED] = 1.0
     u_tr = diag[_D_U_TR:_D_U_TR + 3]
-    indi_outer_kernel(est[p:p + 3], est[v:v + 3], ref[rp:rp + 3], ref[rv:rv + 3], ref[ra:ra + 3], est[acc:acc + 3],
-                      filtered[THRUST_VECTOR:THRUST_VECTOR + 3], filtered[ACCEL:ACCEL + 3], c[_C_POS_KP],
-                      c[_C_POS_KD], diag[_D_E:_D_E + 3], diag[_D_E_DOT:_D_E_DOT + 3], u_tr, diag[_D_EPS:_D_EPS + 3])
+    if ref[ratt] == ATTITUDE_MODE_ATTITUDE:
+        for i in range(3):
+            diag[_D_E + i] = math.nan
+            diag[_D_E_DOT + i] = math.nan
+            diag[_D_EPS + i] = math.nan
+    else:
+        indi_outer_kernel(est[p:p + 3], est[v:v + 3], ref[rp:rp + 3], ref[rv:rv + 3], ref[ra:ra + 3],
+                          est[acc:acc + 3], filtered[THRUST_VECTOR:THRUST_VECTOR + 3], filtered[ACCEL:ACCEL + 3],
+                          c[_C_POS_KP], c[_C_POS_KD], diag[_D_E:_D_E + 3], diag[_D_E_DOT:_D_E_DOT + 3], u_tr,
+                          diag[_D_EPS:_D_EPS + 3])
+    setpoint_acceleration_kernel(ref[ratt:ratt + 4], euler[2], c[_C_TAN], u_tr)
     conversion = diag[_D_CONV:_D_CONV + 8]
     attitude_command_kernel(u_tr, euler[2], c[_C_MASS], c[_C_TAN], c[_C_MIN_UP], c[_C_AD:_C_AD + 4].reshape((2, 2)),
                             c[_C_BD:_C_BD + 2], c[_C_AF:_C_AF + 4].reshape((2, 2)), c[_C_BF:_C_BF + 2], ref[ryaw],

@@ -54,6 +54,8 @@ from fc.controllers.interface import AttitudeInput, AttitudeThrustController, Co
 from fc.jit import jit, py_hypot, py_max, py_min, quat_to_euler
 from fc.params.table import load_group
 from fc.quadrotor.cascade import DIAGNOSTICS
+from fc.quadrotor.command_conversion import setpoint_acceleration_kernel
+from fc.state import ATTITUDE_MODE_ATTITUDE, ATTITUDE_MODE_POSITION
 from sitl_common.records import Bus, Field, Record
 
 SPECS = Path(__file__).resolve().parent / "specs"
@@ -272,10 +274,10 @@ _PC_TILT, _PC_SIN_TILT, _PC_COS_TILT, _PC_THR_MIN, _PC_THR_MAX, _PC_STEP = (
 
 @jit
 def px4_position_kernel(position, velocity, accel, ref_position, ref_velocity, ref_accel, ref_yaw, c, vel_int, e,
-                        e_dot):
+                        e_dot, thrust):
     """One step of mc_pos_control (c: `_POS_CONSTANTS`; vel_int: the velocity integrator): the
     errors e, ė for the log, then the attitude setpoint qd and the collective thrust per mass
-    (NED, negative up)."""
+    (NED, negative up), the thrust vector per mass into `thrust`."""
     for i in range(3):
         e[i] = position[i] - ref_position[i]
         e_dot[i] = velocity[i] - ref_velocity[i]
@@ -304,11 +306,7 @@ def px4_position_kernel(position, velocity, accel, ref_position, ref_velocity, r
     az = ref_accel[2] + e2 * vp[2] + vel_int[2] - vd[2] * accel[2]
     # PositionControl::_accelerationControl: the direction from the horizontal acceleration and
     # g, the tilt limited; the collective from the vertical acceleration (per mass, NED).
-    bx, by, bz = _unit3(-ax, -ay, GRAVITY_M_S2)
-    if math.acos(py_min(1.0, bz)) > c[_PC_TILT]:  # ControlMath::limitTilt
-        h = py_hypot(bx, by)
-        s_t = c[_PC_SIN_TILT]
-        bx, by, bz = s_t * bx / h, s_t * by / h, c[_PC_COS_TILT]
+    bx, by, bz = _limit_tilt(_unit3(-ax, -ay, GRAVITY_M_S2), c)
     thr_min, thr_max = c[_PC_THR_MIN], c[_PC_THR_MAX]
     collective = (az - GRAVITY_M_S2) / bz  # negative: up
     collective = py_min(py_max(collective, -thr_max), -thr_min)
@@ -328,7 +326,35 @@ def px4_position_kernel(position, velocity, accel, ref_position, ref_velocity, r
     vel_int[1] += e1 * vi[1] * step_s
     vel_int[2] += e2 * vi[2] * step_s
     vel_int[2] = py_min(py_max(vel_int[2], -GRAVITY_M_S2), GRAVITY_M_S2)
+    thrust[0], thrust[1], thrust[2] = tx, ty, tz
     return attitude_from_thrust(tx, ty, tz, ref_yaw), collective
+
+
+@jit
+def _limit_tilt(body_z, c):
+    """ControlMath::limitTilt: the body z axis (NED, unit) tilted at most MPC_TILTMAX_AIR."""
+    bx, by, bz = body_z
+    if math.acos(py_min(1.0, bz)) > c[_PC_TILT]:
+        h = py_hypot(bx, by)
+        s_t = c[_PC_SIN_TILT]
+        bx, by, bz = s_t * bx / h, s_t * by / h, c[_PC_COS_TILT]
+    return bx, by, bz
+
+
+@jit
+def px4_setpoint_kernel(attitude_setpoint, psi, ref_yaw, c, thrust):
+    """An attitude setpoint (`Reference.attitude_vector`) as PX4's attitude setpoint: `thrust`
+    (the position loop's thrust vector per mass, NED) becomes the setpoint's
+    (`setpoint_acceleration_kernel`, mode 2 keeping its vertical part), then PX4's own tail of
+    _accelerationControl: the tilt limited, the collective within the thrust limits, the
+    attitude at the yaw setpoint (bodyzToAttitude). Returns (qd, collective) as
+    `px4_position_kernel` does."""
+    setpoint_acceleration_kernel(attitude_setpoint, psi, c[_PC_SIN_TILT] / c[_PC_COS_TILT], thrust)
+    n = math.sqrt(thrust[0] * thrust[0] + thrust[1] * thrust[1] + thrust[2] * thrust[2])
+    body_z = (-thrust[0] / n, -thrust[1] / n, -thrust[2] / n) if n > 1e-9 else (0.0, 0.0, 1.0)
+    bx, by, bz = _limit_tilt(body_z, c)
+    collective = py_min(py_max(-n, -c[_PC_THR_MAX]), -c[_PC_THR_MIN])
+    return attitude_from_thrust(bx * collective, by * collective, bz * collective, ref_yaw), collective
 
 
 @jit
@@ -402,6 +428,7 @@ class PX4CascadeController(Controller):
 
     name = "pid"
     compiled = True
+    attitude_setpoints = True  # an attitude setpoint replaces mc_pos_control's thrust vector (`px4_setpoint_kernel`)
     parameters = PX4AttitudeRate.parameters
 
     def __init__(self, setup: ControllerSetup) -> None:
@@ -426,6 +453,7 @@ class PX4CascadeController(Controller):
         ):
             bus.view(name)[:] = np.ravel(value)
         self.vel_int = np.zeros(3)
+        self.thrust = np.zeros(3)  # the thrust vector per mass (NED) the attitude setpoint comes from
         self.attitude = PX4AttitudeRate(setup)
         self.allocator = setup.allocator()
         sig = setup.signal
@@ -443,9 +471,18 @@ class PX4CascadeController(Controller):
 
     def step(self, inputs: ControllerInput) -> np.ndarray:
         est, ref = inputs.estimate, inputs.reference
-        qd, collective = px4_position_kernel(est.position_ned_m, est.velocity_ned_m_s, est.accel_ned_m_s2,
-                                             ref.position_ned_m, ref.velocity_ned_m_s, ref.accel_ned_m_s2,
-                                             float(ref.yaw_rad), self.constants, self.vel_int, self.e, self.e_dot)
+        mode = ref.attitude_mode
+        if mode == ATTITUDE_MODE_ATTITUDE:  # the setpoint stands in for mc_pos_control
+            self.e[:] = math.nan
+            self.e_dot[:] = math.nan
+        else:
+            qd, collective = px4_position_kernel(est.position_ned_m, est.velocity_ned_m_s, est.accel_ned_m_s2,
+                                                 ref.position_ned_m, ref.velocity_ned_m_s, ref.accel_ned_m_s2,
+                                                 float(ref.yaw_rad), self.constants, self.vel_int, self.e, self.e_dot,
+                                                 self.thrust)
+        if mode != ATTITUDE_MODE_POSITION:
+            qd, collective = px4_setpoint_kernel(ref.attitude_vector, float(est.euler_rad[2]), float(ref.yaw_rad),
+                                                 self.constants, self.thrust)
         # mc_att_control and mc_rate_control.
         yaw_rate = float(ref.yaw_rate_rad_s)
         w2 = self.attitude.step_quaternion(est, qd, yaw_rate, -collective)
@@ -471,7 +508,7 @@ class PX4CascadeController(Controller):
 # --- the fused kernel: the two controllers' vectors inside its own.
 _STATE = Record("intsmc_sitl/PX4CascadeState", [
     Field(name, "float64", n) for name, n in (
-        ("attitude", _ATT_STATE.slots), ("vel_int", 3), ("engaged", 1), ("output", OUTPUT_STATE.slots))
+        ("attitude", _ATT_STATE.slots), ("vel_int", 3), ("thrust", 3), ("engaged", 1), ("output", OUTPUT_STATE.slots))
 ])
 _CONSTANTS = Record("intsmc_sitl/PX4CascadeConstants", [
     Field(name, "float64", n) for name, n in (
@@ -480,7 +517,8 @@ _CONSTANTS = Record("intsmc_sitl/PX4CascadeConstants", [
 ])
 _S = {f.name: _STATE.span(f.name).start for f in _STATE.fields}
 _C = {f.name: _CONSTANTS.span(f.name).start for f in _CONSTANTS.fields}
-_S_ATT, _S_VEL_INT, _S_ENGAGED, _S_OUTPUT = _S["attitude"], _S["vel_int"], _S["engaged"], _S["output"]
+_S_ATT, _S_VEL_INT, _S_THRUST, _S_ENGAGED, _S_OUTPUT = (_S["attitude"], _S["vel_int"], _S["thrust"], _S["engaged"],
+                                                         _S["output"])
 _S_ATT_END, _S_OUTPUT_END = _S_ATT + _ATT_STATE.slots, _S_OUTPUT + OUTPUT_STATE.slots
 _C_ATT, _C_POS, _C_ALLOC = _C["attitude"], _C["position"], _C["allocation"]
 _C_ATT_END, _C_POS_END, _C_ALLOC_END = (_C_ATT + _ATT_CONSTANTS.slots, _C_POS + _POS_CONSTANTS.slots,
@@ -497,8 +535,8 @@ _D_E, _D_E_DOT, _D_COMMAND, _D_ETA_C, _D_ETA_C_DOT, _D_IN_U = (
 def px4_kernel(est, ref, io, diag, mem, c):
     """One step of `PX4CascadeController` (the same kernels in the same order), all state in
     `mem`, the signals in `diag` (fc/controllers/compiled.py has the signature)."""
-    p, v, om, acc, dcm = io[0], io[1], io[3], io[5], io[7]
-    rp, rv, ra, ryaw, ryaw_rate = io[8], io[9], io[10], io[11], io[12]
+    p, v, eu, om, acc, dcm = io[0], io[1], io[2], io[3], io[5], io[7]
+    rp, rv, ra, ryaw, ryaw_rate, ratt = io[8], io[9], io[10], io[11], io[12], io[14]
     attitude = mem[_S_ATT:_S_ATT_END]
     vel_int = mem[_S_VEL_INT:_S_VEL_INT + 3]
     if mem[_S_ENGAGED] == 0.0:  # reset(): integrators, the D term's filter and the last gyro sample forgotten
@@ -507,9 +545,19 @@ def px4_kernel(est, ref, io, diag, mem, c):
         for i in range(3):
             vel_int[i] = 0.0
         mem[_S_ENGAGED] = 1.0
-    qd, collective = px4_position_kernel(est[p:p + 3], est[v:v + 3], est[acc:acc + 3], ref[rp:rp + 3],
-                                         ref[rv:rv + 3], ref[ra:ra + 3], ref[ryaw], c[_C_POS:_C_POS_END], vel_int,
-                                         diag[_D_E:_D_E + 3], diag[_D_E_DOT:_D_E_DOT + 3])
+    thrust = mem[_S_THRUST:_S_THRUST + 3]
+    mode = ref[ratt]
+    if mode == ATTITUDE_MODE_ATTITUDE:
+        for i in range(3):
+            diag[_D_E + i] = math.nan
+            diag[_D_E_DOT + i] = math.nan
+        qd, collective = (1.0, 0.0, 0.0, 0.0), 0.0  # (set below; typed for the compiler)
+    else:
+        qd, collective = px4_position_kernel(est[p:p + 3], est[v:v + 3], est[acc:acc + 3], ref[rp:rp + 3],
+                                             ref[rv:rv + 3], ref[ra:ra + 3], ref[ryaw], c[_C_POS:_C_POS_END], vel_int,
+                                             diag[_D_E:_D_E + 3], diag[_D_E_DOT:_D_E_DOT + 3], thrust)
+    if mode != ATTITUDE_MODE_POSITION:
+        qd, collective = px4_setpoint_kernel(ref[ratt:ratt + 4], est[eu + 2], ref[ryaw], c[_C_POS:_C_POS_END], thrust)
     w2_cmd = diag[_D_IN_U:_D_IN_U + 4]
     px4_attitude_rate_kernel(est[dcm:dcm + 9].reshape((3, 3)), est[om:om + 3], qd, ref[ryaw_rate], -collective,
                              c[_C_ATT:_C_ATT_END], attitude, w2_cmd)

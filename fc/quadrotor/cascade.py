@@ -39,15 +39,15 @@ from fc.quadrotor.cascade_config import CascadeConfig
 from fc.quadrotor.command_conversion import (
     AttitudeThrustCommand,
     CommandConversionConfig,
-    attitude_acceleration_kernel,
     CommandConverter,
     command_from_vector,
     convert_kernel,
+    setpoint_acceleration_kernel,
 )
 from fc.quadrotor.controller_model import ControllerModel
 from fc.quadrotor.rotational import RotationalLoop, rotational_kernel
 from fc.quadrotor.translational import TranslationalLoop, translational_kernel
-from fc.state import ATTITUDE_MODE_ATTITUDE, ATTITUDE_MODE_POSITION, Estimate, Reference
+from fc.state import ATTITUDE_MODE_ATTITUDE, Estimate, Reference
 from sitl_common.airframe import Airframe
 from sitl_common.records import Bus, Field, Group, Record
 from sitl_common.sim_protocol import ROTOR_SPEED_MAX_RAD_S, ROTOR_SPEED_MIN_RAD_S
@@ -233,10 +233,7 @@ def cascade_kernel(est, ref, io, diag, mem, c):
                              diag[_D_OUTER_V_S:_D_OUTER_V_S + 3], u_tr, diag[_D_OUTER_DU:_D_OUTER_DU + 3],
                              diag[_D_OUTER_EPS:_D_OUTER_EPS + 3], mem[_S_RHS_TR:_S_RHS_TR + 3],
                              mem[_S_G1F2_TR:_S_G1F2_TR + 3], mem[_S_WORK_TR:_S_WORK_TR + 9].reshape((3, 3)))
-    if attitude_mode != ATTITUDE_MODE_POSITION:
-        attitude_acceleration_kernel(ref[ratt + 1], ref[ratt + 2], euler[2],
-                                     ref[ratt + 3] if attitude_mode == ATTITUDE_MODE_ATTITUDE else math.nan,
-                                     c[_C_TAN], u_tr)
+    setpoint_acceleration_kernel(ref[ratt:ratt + 4], euler[2], c[_C_TAN], u_tr)
     for i in range(3):
         diag[_D_OUTER_Y0 + i] = filtered[i]
         diag[_D_OUTER_U0 + i] = filtered[3 + i]

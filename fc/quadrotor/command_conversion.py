@@ -56,6 +56,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fc.jit import jit, py_hypot
+from fc.state import ATTITUDE_MODE_ATTITUDE, ATTITUDE_MODE_POSITION
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -163,6 +164,20 @@ def attitude_acceleration_kernel(roll, pitch, psi, thrust_per_mass, tan_max_tilt
     u_tr[1] = s * w1 + c * w2
     u_tr[2] = -thrust_per_mass * cr * cp
 
+
+
+@jit
+def setpoint_acceleration_kernel(attitude_setpoint, psi, tan_max_tilt, u_tr):
+    """What an attitude setpoint does to an outer loop's command u_tr (NED thrust per mass), for
+    every controller that makes one (the cascade, INDI, PX4's thrust vector): `attitude_setpoint`
+    is `Reference.attitude_vector` (mode, φ, θ, T/m). Mode 1 replaces u_tr by the setpoint's,
+    mode 2 (Altitude) keeps its upward part at the commanded tilt, mode 0 leaves it
+    (`attitude_acceleration_kernel`)."""
+    mode = attitude_setpoint[0]
+    if mode != ATTITUDE_MODE_POSITION:
+        attitude_acceleration_kernel(attitude_setpoint[1], attitude_setpoint[2], psi,
+                                     attitude_setpoint[3] if mode == ATTITUDE_MODE_ATTITUDE else math.nan,
+                                     tan_max_tilt, u_tr)
 
 class CommandConverter:
     """Eq. (34) in the singularity-free heading-frame form, with the limits of the config."""
