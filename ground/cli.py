@@ -95,6 +95,11 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--no-figures", action="store_true", help="skip the maps (ground.figures.sweep_figures)")
     _stack_args(sw)
 
+    st = sub.add_parser("sweep-table", help="write a sweep file's [table] columns of a results.csv into its page's "
+                                            "block (docs/sweeps.md)")
+    st.add_argument("spec", type=Path, help="the sweep file, with a [table] (page, block, columns, labels)")
+    st.add_argument("results", type=Path, help="the sweep's results.csv, or the copy a study keeps in docs/")
+
     sub.add_parser("warm-up", help="compile every kernel of the plant, the FC and the ground once (numba's cache), "
                                    "so that the first flights do not (make setup runs it)")
 
@@ -167,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     _interrupt_on_sigterm()
     try:
         return {"fly": _fly, "fault": _fault, "mission": _mission, "scenario": _scenario, "report": _report, "compare": _compare, "sweep": _sweep,
-                "warm-up": _warm_up,
+                "sweep-table": _sweep_table, "warm-up": _warm_up,
                 "demo": _demo}[args.command](args)
     except CliError as exc:
         print(f"ground: {exc}", file=sys.stderr)
@@ -659,6 +664,16 @@ def _sweep(args) -> int:
     print(f"{len(result.rows)} points, {failed} failed: {args.out / 'results.csv'}"
           + (f", {args.out / 'boundary.csv'}" if result.boundaries else ""))
     return 1 if failed else 0
+
+
+def _sweep_table(args) -> int:
+    from ground.report import sweep_table
+
+    for path in (args.spec, args.results):
+        if not path.is_file():
+            raise CliError(f"no such file: {path}")
+    print(f"wrote {sweep_table(args.spec, args.results)}")
+    return 0
 
 
 def _compare(args) -> int:

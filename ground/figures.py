@@ -218,9 +218,8 @@ def sweep_figures(out_dir: Path, metric: str = "max_ep_after_5p9_m") -> list[Pat
         rows = [r for r in csv.DictReader(f) if r["status"] == "ok"]
     if not rows:
         return []
-    from ground.sweep import RESULT_CSV_COLUMNS
-
-    axes = [c for c in rows[0] if c not in RESULT_CSV_COLUMNS]
+    columns = list(rows[0])
+    axes = columns[:columns.index("status")]  # (results.csv: the axes, then status and the results)
 
     def numeric(axis: str) -> bool:
         try:

@@ -18,7 +18,15 @@ Definitions (docs/results.md):
   next fault;
 - chattering: total variation of the rotor speed commands per second (rad/s per s, mean over the
   rotors) and the RMS of their step-to-step change;
-- ε (Eq. (8)/(15)) as the FC logged it: ÿ measured − (v_eq + v_s).
+- ε (Eq. (8)/(15)) as the FC logged it: ÿ measured − (v_eq + v_s);
+- sensor faults (only for a run that has them, docs/sensor-faults.md): from the first one's time
+  t_s to the crash or the end, max ‖e_p‖, and ‖e_p‖ at the end (null after a crash); the first
+  health text ("Gyro #0 fail: STALE") and the first failsafe ("…: switching to Land") the FC
+  sent, with their delays after t_s; the peaks of
+  INTSMC's measured angular acceleration (‖inner.y_ddot_0[:3]‖∞, rad/s²) and of its inner
+  increment (|inner.delta_u|, rad²/s²) as /fc/control/terms logged them, in the fault's first
+  half second (before a vehicle that departs tumbles and the Euler-rate map makes any η̈ huge)
+  and in the second before it (null for a law that logs none: NTSMC's are 0).
 """
 
 from __future__ import annotations
@@ -35,11 +43,12 @@ from fc.log import OUTPUT_CODES
 from fc.quadrotor.euler_kinematics import euler_rates
 from fc.smc.surface import sliding_variable_kernel
 from sitl_common.airframe import BEBOP2
-from sitl_common.mcap_log import LogFile
+from sitl_common.mcap_log import LogFile, read_topic
 from sitl_common.rotations import wrap_pi  # works on arrays too
 
 SRO_RECOVERED = 0.03  # the paper's ‖s_ro‖ bound after faults (§4.4)
 INNER_SETTLE_S = 1.5  # the paper's recovery window after each fault (§4.3)
+SENSOR_FAULT_WINDOW_S = 0.5  # the incremental terms' peaks: the sensor fault's first half second
 
 
 @dataclass(frozen=True)
@@ -286,13 +295,43 @@ def compute_metrics(run_dir: Path) -> dict:
         "rms_eps_inner_pqr": _rms_after(t, np.linalg.norm(d.eps_inner[:, :3], axis=1), 2.2, end),
         "max_eps_inner_thrust_m_s2": _max_after(t, np.abs(d.eps_inner[:, 3]), 2.2, end),
     }
+    sensor = {"sensor_faults": _sensor_fault_metrics(run_dir, run, t, e_norm, end)} if run.get("sensor_faults") else {}
     return _clean({
         "scenario": run["scenario"], "controller": run["controller"], "duration_s": run["duration_s"],
         "crashed": crash_time is not None, "crash_time_s": crash_time,
         "outer": outer, "inner": inner, "chattering": chatter, "residual_perturbation": eps,
         "max_wind_m_s": float(np.nanmax(np.abs(d.wind))) if len(t) else math.nan,
-        "steps": int(len(t)),
+        "steps": int(len(t)), **sensor,
     })
+
+
+def _sensor_fault_metrics(run_dir: Path, run: dict, t: np.ndarray, e_norm: np.ndarray, end: float) -> dict:
+    """What a sensor fault did (the module docstring's list), from its time to `end`."""
+    t_s = min(f["time_s"] for f in run["sensor_faults"])
+    texts = [(t_ns / 1e9, m["message"]) for t_ns, m in read_topic(run_dir / "fc.mcap", "/fc/log")
+             if t_s <= t_ns / 1e9 < end]
+    flagged = next(((ts, m) for ts, m in texts if " fail: " in m), (math.nan, None))
+    failsafe = next(((ts, m) for ts, m in texts if ": switching to " in m), (math.nan, None))
+    terms = LogFile(run_dir / "fc.mcap").table("/fc/control/terms")
+    tt = terms.t_ns / 1e9
+    rate_dot = np.max(np.abs(terms.get("inner.y_ddot_0", 4)[:, :3]), axis=1)
+    delta_u = np.max(np.abs(terms.get("inner.delta_u", 4)), axis=1)
+    incremental = bool(np.any(delta_u != 0.0))  # (a law without an incremental term logs zeros)
+
+    def peak(x: np.ndarray, t0: float, t1: float) -> float:
+        return _max_after(tt, x, t0, t1) if incremental else math.nan
+
+    return {
+        "time_s": t_s,
+        "max_ep_after_fault_m": _max_after(t, e_norm, t_s, end),
+        "final_ep_m": float(e_norm[-1]) if math.isinf(end) and len(e_norm) else math.nan,
+        "flagged": flagged[1], "flagged_after_s": flagged[0] - t_s,
+        "failsafe": failsafe[1], "failsafe_after_s": failsafe[0] - t_s,
+        "max_rate_dot_0_fault_0p5s_rad_s2": peak(rate_dot, t_s, min(end, t_s + SENSOR_FAULT_WINDOW_S)),
+        "max_rate_dot_0_before_fault_rad_s2": peak(rate_dot, t_s - 1.0, t_s),
+        "max_delta_u_fault_0p5s_rad2_s2": peak(delta_u, t_s, min(end, t_s + SENSOR_FAULT_WINDOW_S)),
+        "max_delta_u_before_fault_rad2_s2": peak(delta_u, t_s - 1.0, t_s),
+    }
 
 
 def _argmax_time(t, x, t0, t1):

@@ -83,3 +83,69 @@ def table(results: list[dict], markdown: bool = True) -> str:
             lines = [f"== {scenario} ==", fmt.format(*header)] + [fmt.format(*c) for c in rows]
         chunks.append("\n".join(lines))
     return "\n\n".join(chunks)
+
+
+# ---------------------------------------------------------------------------- a sweep's table in a page
+def _csv_cell(text: str) -> str:
+    """A results.csv cell as the docs show it: yes/no, — for empty; numbers to three significant
+    digits below 10 (1.00, 0.0009), two decimals below 100 (a crash time to 10 ms), whole up to
+    10⁵, then as 1.62e8."""
+    if text in ("true", "false"):
+        return _fmt(text == "true", "")
+    try:
+        value = float(text) if text.strip() else math.nan
+    except ValueError:
+        return text.replace("|", "\\|")
+    size = abs(value)
+    if not math.isfinite(value):
+        return "—"
+    if size < 10:
+        return f"{value:#.3g}" if size >= 0.1 else f"{value:.3g}"
+    if size < 100:
+        return f"{value:.2f}"
+    if size < 1e5:
+        return f"{value:.0f}"
+    mantissa, exponent = f"{value:.2e}".split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def csv_markdown(csv_path: Path, columns: tuple[str, ...] | list[str], labels: dict[str, str] | None = None) -> str:
+    """The Markdown table of `columns` of a results.csv: a row per row of the file, in its order."""
+    import csv
+
+    labels = labels or {}
+    with open(csv_path, newline="") as f:
+        reader = csv.DictReader(f)
+        missing = [c for c in columns if c not in (reader.fieldnames or ())]
+        if missing:
+            raise ValueError(f"{csv_path}: no column {', '.join(missing)}")
+        rows = [[_csv_cell(row[c]) for c in columns] for row in reader]
+    lines = ["| " + " | ".join(labels.get(c, c) for c in columns) + " |", "|" + "---|" * len(columns)]
+    return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
+
+
+def block_markers(block: str) -> tuple[str, str]:
+    return f"<!-- {block}: begin -->", f"<!-- {block}: end -->"
+
+
+def write_block(page_path: Path, block: str, text: str) -> None:
+    """Replace what stands between the page's `<!-- BLOCK: begin -->` and `<!-- BLOCK: end -->`
+    lines with `text`; the rest of the page is kept byte for byte."""
+    begin, end = block_markers(block)
+    page = page_path.read_text()
+    head, found, rest = page.partition(begin)
+    if not found or end not in rest or begin in rest:
+        raise ValueError(f"{page_path}: needs one {begin!r} line followed by {end!r}")
+    page_path.write_text(f"{head}{begin}\n{text}\n{end}{rest.partition(end)[2]}")
+
+
+def sweep_table(spec_path: Path, csv_path: Path) -> Path:
+    """`ground sweep-table`: the sweep file's [table] columns of `csv_path` (its results.csv, or
+    the copy a study keeps in docs/) written into the [table] page's block; returns the page."""
+    from ground.sweep import load_spec
+
+    spec = load_spec(spec_path)
+    if spec.table is None:
+        raise ValueError(f"{spec_path}: no [table] (page, block, columns) to write")
+    write_block(spec.table.page, spec.table.block, csv_markdown(csv_path, spec.table.columns, spec.table.labels))
+    return spec.table.page

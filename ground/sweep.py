@@ -10,6 +10,8 @@ stack, one lockstep run per point, and tabulate what survived (docs/sweeps.md).
     "param.FC_ALLOC" = [0, 1]                      # an FC parameter (docs/parameters.md)
     "gusts.*.peak_m_s" = [0.0, 6.0, 12.0]          # `*`: every gust at once
     "plant.sensors.imu.gyro_noise_rad_s" = [0.0, 0.01]
+    "sensor_faults.0.unit, sensor_faults.0.type" = [["gyro", "stuck"], ["vio", "delayed"]]
+                                       # linked axes: one value per name, taken together
     [sample]                           # optional: seeded Latin hypercube instead of the grid
     method = "lhs"; points = 20; seed = 1
     [ranges]                           # for lhs: axis = [low, high] (uniform within)
@@ -20,14 +22,21 @@ stack, one lockstep run per point, and tabulate what survived (docs/sweeps.md).
     high = 12.0
     tolerance = 0.5                    # scale = "log": geometric midpoints, tolerance a ratio
                                        # step = 0.002: only multiples of it (whole control steps)
+    results = ["sensor_faults.max_ep_after_fault_m"]   # optional: more results.json values as columns
+    [table]                            # optional: `ground sweep-table SPEC CSV` writes these columns
+    page = "../docs/sensor-faults.md"  # of a results.csv as a Markdown table into the page's block
+    block = "sensor-fault table"       # <!-- NAME: begin --> … <!-- NAME: end -->
+    columns = ["controller", "crashed", "max_ep_after_fault_m"]
+    labels = { max_ep_after_fault_m = "max ‖e_p‖ after the fault (m)" }
 
 Every point is checked before anything flies (unknown axes, typos, values out of range are
 refused with the axis and the value named). Each point's run lands in DIR/points/<id>/, where
 <id> hashes its whole configuration and the code's source, so re-running a sweep skips finished
 points and a code change re-flies them. A failed point (a process crashed, a timeout) is
 recorded with its error, retried once, and never stops the sweep. DIR/results.csv has one row per
-point: a column per axis (named as in the spec), then status, crashed, crash_time_s and the
-metrics of `RESULT_COLUMNS`; a bisection adds DIR/boundary.csv.
+point: a column per axis (named as in the spec), then status, crashed, crash_time_s, the
+metrics of `RESULT_COLUMNS` and the spec's own `results` (each named by its last part), then the
+point's id and error; a bisection adds DIR/boundary.csv.
 """
 
 from __future__ import annotations
@@ -62,7 +71,7 @@ RESULT_COLUMNS = ("outer.max_ep_after_5p9_m", "outer.max_sp_after_2p2_m",
 # results.csv's columns after the axes' (the figures tell axes from results by these).
 RESULT_CSV_COLUMNS = ("status", "crashed", "crash_time_s", *(c.rsplit(".", 1)[1] for c in RESULT_COLUMNS),
                       "point", "error")
-_SPEC_KEYS = {"base", "duration_s", "keep", "axes", "sample", "ranges", "bisect"}
+_SPEC_KEYS = {"base", "duration_s", "keep", "axes", "sample", "ranges", "bisect", "results", "table"}
 
 
 @dataclass(frozen=True)
@@ -105,10 +114,27 @@ class Bisection:
         return hi / lo <= 1 + self.tolerance if self.scale == "log" else hi - lo <= self.tolerance
 
 
+def axis_group(key: str) -> tuple[str, ...]:
+    """The axes an [axes] key names: one, or several linked ones ("a, b": each value is a list of
+    one value per name, and the names vary together, as in pytest's parametrize)."""
+    return tuple(name.strip() for name in key.split(","))
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    """[table]: which columns of a results.csv `ground sweep-table` writes as a Markdown table,
+    into which page, between `<!-- BLOCK: begin -->` and `<!-- BLOCK: end -->`."""
+
+    page: Path
+    block: str
+    columns: tuple[str, ...]
+    labels: dict[str, str] = field(default_factory=dict)
+
+
 @dataclass(frozen=True)
 class SweepSpec:
     base: str
-    axes: dict[str, tuple[Any, ...]] = field(default_factory=dict)
+    axes: dict[str, tuple[Any, ...]] = field(default_factory=dict)  # a linked key's values: tuples
     duration_s: float | None = None
     keep_logs: bool = True
     method: str = "grid"  # grid | lhs
@@ -116,11 +142,14 @@ class SweepSpec:
     seed: int = 0  # lhs
     ranges: dict[str, tuple[float, float]] = field(default_factory=dict)  # lhs
     bisect: Bisection | None = None
+    results: tuple[str, ...] = ()  # results.json paths tabulated besides RESULT_COLUMNS
+    table: TableSpec | None = None
     source: Path | None = None
 
     @property
     def axis_names(self) -> tuple[str, ...]:
-        names = list(self.axes) + [a for a in self.ranges if a not in self.axes]
+        names = [n for key in self.axes for n in axis_group(key)]
+        names += [a for a in self.ranges if a not in names]
         if self.bisect is not None and self.bisect.axis not in names:
             names.append(self.bisect.axis)
         return tuple(names)
@@ -170,9 +199,22 @@ def load_spec(path: Path) -> SweepSpec:
     axes = data.get("axes", {})
     if not isinstance(axes, dict):
         raise ConfigError(f"{path}: [axes] must be a table of axis = [values]")
+    named: list[str] = []
     for name, values in axes.items():
         if not isinstance(values, list) or not values:
             raise ConfigError(f"{path}: axis {name!r} needs a non-empty list of values")
+        names = axis_group(name)
+        if not all(names):
+            raise ConfigError(f"{path}: axis {name!r} has an empty name (linked axes are \"a, b\")")
+        if len(names) > 1:
+            for v in values:
+                if not (isinstance(v, list) and len(v) == len(names)):
+                    raise ConfigError(f"{path}: linked axes {name!r}: each value must be a list of {len(names)} "
+                                      f"(one per name, in order), got {v!r}")
+        named += names
+    twice = sorted({n for n in named if named.count(n) > 1})
+    if twice:
+        raise ConfigError(f"{path}: axis {', '.join(map(repr, twice))} is listed more than once in [axes]")
     keep = data.get("keep", "all")
     if keep not in ("all", "results"):
         raise ConfigError(f"{path}: keep must be \"all\" or \"results\", got {keep!r}")
@@ -207,19 +249,62 @@ def load_spec(path: Path) -> SweepSpec:
             raise ConfigError(f"{path}: [bisect] needs numbers low, high and tolerance") from None
         except ConfigError as exc:
             raise ConfigError(f"{path}: {exc}") from None
-        if bisect.axis in axes or bisect.axis in ranges:
+        if bisect.axis in named or bisect.axis in ranges:
             raise ConfigError(f"{path}: the bisection axis {bisect.axis!r} may not also be listed in [axes]")
     if not axes and not ranges and bisect is None:
         raise ConfigError(f"{path}: nothing to vary: give [axes], [ranges] or [bisect]")
-    return SweepSpec(base=base, axes={k: tuple(v) for k, v in axes.items()}, duration_s=duration,
-                     keep_logs=keep == "all", method=method, points=int(sample.get("points", 0)),
-                     seed=int(sample.get("seed", 0)), ranges=ranges, bisect=bisect, source=path)
+    axis_names = [*named, *(a for a in ranges if a not in named), *([bisect.axis] if bisect else [])]
+    results = _load_results(path, data.get("results", []), axis_names)
+    table = _load_table(path, data["table"], [*axis_names, *result_csv_columns(results)]) if "table" in data else None
+    return SweepSpec(base=base, axes={k: tuple(tuple(x) if len(axis_group(k)) > 1 else x for x in v)
+                                      for k, v in axes.items()},
+                     duration_s=duration, keep_logs=keep == "all", method=method, points=int(sample.get("points", 0)),
+                     seed=int(sample.get("seed", 0)), ranges=ranges, bisect=bisect, results=results, table=table,
+                     source=path)
+
+
+def result_csv_columns(results: Sequence[str] = ()) -> tuple[str, ...]:
+    """results.csv's columns after the axes', with a spec's own `results` before the point's id."""
+    return (*RESULT_CSV_COLUMNS[:-2], *(r.rsplit(".", 1)[-1] for r in results), *RESULT_CSV_COLUMNS[-2:])
+
+
+def _load_results(path: Path, results: Any, axis_names: Sequence[str]) -> tuple[str, ...]:
+    if not (isinstance(results, list) and all(isinstance(r, str) and r and all(r.split(".")) for r in results)):
+        raise ConfigError(f"{path}: results must be a list of dotted paths into results.json (\"outer.max_sp_m\")")
+    names = [r.rsplit(".", 1)[-1] for r in results]
+    taken = set(RESULT_CSV_COLUMNS) | set(axis_names)
+    for r, n in zip(results, names):
+        if n in taken or names.count(n) > 1:
+            raise ConfigError(f"{path}: results {r!r}: its column {n!r} is already a column of results.csv")
+    return tuple(results)
+
+
+def _load_table(path: Path, table: Any, columns: Sequence[str]) -> TableSpec:
+    if not isinstance(table, dict) or set(table) - {"page", "block", "columns", "labels"}:
+        raise ConfigError(f"{path}: [table] takes page, block, columns and labels")
+    page, block, cols, labels = (table.get(k) for k in ("page", "block", "columns", "labels"))
+    labels = {} if labels is None else labels
+    if not (isinstance(page, str) and isinstance(block, str) and block and "-->" not in block):
+        raise ConfigError(f"{path}: [table] needs page (a path, relative to the sweep file) and block (a name)")
+    if not (isinstance(cols, list) and cols and all(isinstance(c, str) for c in cols)):
+        raise ConfigError(f"{path}: [table] columns must be a list of results.csv columns")
+    unknown = [c for c in [*cols, *labels] if c not in columns]
+    if unknown:
+        raise ConfigError(f"{path}: [table] {', '.join(map(repr, unknown))}: not a column of this sweep's results.csv "
+                          f"({', '.join(columns)})")
+    if not all(isinstance(v, str) for v in labels.values()):
+        raise ConfigError(f"{path}: [table] labels must be column = \"label\"")
+    page_path = Path(page) if Path(page).is_absolute() else (path.parent / page).resolve()
+    return TableSpec(page_path, block, tuple(cols), dict(labels))
 
 
 def grid(axes: dict[str, Sequence[Any]]) -> list[tuple[tuple[str, Any], ...]]:
-    """Every combination of the axes' values (the first axis varies slowest)."""
-    names = list(axes)
-    return [tuple(zip(names, combo)) for combo in itertools.product(*(axes[n] for n in names))]
+    """Every combination of the axes' values (the first axis varies slowest); linked axes
+    (`axis_group`) contribute their values together."""
+    groups = [(axis_group(key), [tuple(v) if len(axis_group(key)) > 1 else (v,) for v in values])
+              for key, values in axes.items()]
+    return [tuple(pair for (names, _), chosen in zip(groups, combo) for pair in zip(names, chosen))
+            for combo in itertools.product(*(values for _, values in groups))]
 
 
 def latin_hypercube(ranges: dict[str, tuple[float, float]], points: int, seed: int) -> list[dict[str, float]]:
@@ -262,6 +347,9 @@ def _set_path(data: dict[str, Any], dotted: str, value: Any) -> None:
         elif isinstance(node, dict):
             if last:
                 node[part] = value
+            elif part not in node and (parts[i + 1].isdigit() or parts[i + 1] == "*"):
+                raise ConfigError(f"axis {dotted!r}: the base scenario has no {'.'.join(parts[:i + 1])} entries "
+                                  f"to index (give it one, e.g. a [[{part}]] table, to vary it)")
             else:
                 walk(node.setdefault(part, {}), i + 1)
         else:
@@ -460,7 +548,7 @@ def run_sweep(spec: SweepSpec, out_dir: Path, *, workers: int, options: StackOpt
     boundaries: list[dict[str, Any]] = []
     if spec.bisect is not None:
         rows, boundaries = _bisect(spec, rows, fly, planned)
-    _write_csv(out_dir / "results.csv", spec.axis_names, rows)
+    _write_csv(out_dir / "results.csv", spec.axis_names, rows, spec.results)
     if boundaries:
         names = [n for n in spec.axis_names if n != spec.bisect.axis]
         with open(out_dir / "boundary.csv", "w", newline="") as f:
@@ -528,22 +616,23 @@ def _lookup(results: dict | None, dotted: str) -> Any:
     return node
 
 
-def _table(axes: Sequence[str], rows: list[PointResult]) -> list[list[Any]]:
+def _table(axes: Sequence[str], rows: list[PointResult], extra: Sequence[str] = ()) -> list[list[Any]]:
     """results.csv's rows as values (None where a cell is empty), in its columns' order."""
     table = []
     for r in rows:
         values = dict(r.point.values)
         res = r.results or {}
         table.append([*(values.get(a) for a in axes), r.status, None if r.status != "ok" else bool(res.get("crashed")),
-                      res.get("crash_time_s"), *(_lookup(res, c) for c in RESULT_COLUMNS), r.point.key, r.error])
+                      res.get("crash_time_s"), *(_lookup(res, c) for c in (*RESULT_COLUMNS, *extra)), r.point.key,
+                      r.error])
     return table
 
 
-def _write_csv(path: Path, axes: Sequence[str], rows: list[PointResult]) -> None:
+def _write_csv(path: Path, axes: Sequence[str], rows: list[PointResult], extra: Sequence[str] = ()) -> None:
     """results.csv, and beside it results.parquet when pyarrow is installed (the `sweep` extra):
     the same table with its types kept (numbers as numbers, crashed as a boolean)."""
-    header = [*axes, *RESULT_CSV_COLUMNS]
-    table = _table(axes, rows)
+    header = [*axes, *result_csv_columns(extra)]
+    table = _table(axes, rows, extra)
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(header)

@@ -10,7 +10,8 @@ import sys
 import numpy as np
 import pytest
 
-from ground.sweep import Bisection, PointResult, SweepSpec, _bisect, latin_hypercube, load_spec, plan_points
+from ground.sweep import (Bisection, PointResult, SweepSpec, _bisect, _write_csv, latin_hypercube, load_spec,
+                          plan_points)
 from tests.support.processes import REPO
 
 TINY = REPO / "tests" / "sweeps" / "tiny.toml"
@@ -64,6 +65,10 @@ def test_a_sweep_flies_every_point_tabulates_and_resumes(tmp_path):
     ('controller = ["lqr"]', "unknown controller 'lqr'"),
     ('"plant.sensors.imu.no_such_setting" = [1.0]', "unknown key"),
     ('"plant.clock.spin_s" = [0.1]', "may not set clock"),
+    ('"sensor_faults.0.type" = ["stuck"]', "has no sensor_faults entries"),
+    ('"faults.0.rotor, faults.0.effectiveness" = [[1]]', "each value must be a list of 2"),
+    ('"faults.0.rotor, faults.0.effectiveness" = [[2, 1.5]]', "effectiveness must be in"),
+    ('"faults.0.rotor, faults.0.rotor" = [[2, 3]]', "listed more than once"),
 ])
 def test_a_bad_axis_is_refused_before_anything_flies(tmp_path, axes, message):
     spec = tmp_path / "bad.toml"
@@ -121,3 +126,59 @@ def test_a_stepped_bisection_flies_only_multiples_of_its_step():
     b = Bisection("plant.sensors.latency_s", 0.0, 0.02, 0.001, step=0.002)
     assert b.midpoint(0.01, 0.02) == 0.016 and b.midpoint(0.0, 0.02) == 0.01 and b.midpoint(0.014, 0.018) == 0.016
     assert b.resolved(0.014, 0.016) and not b.resolved(0.014, 0.018)
+
+
+def test_linked_axes_vary_together_and_a_sensor_fault_is_an_axis(tmp_path):
+    """A sensor fault's unit and type are one axis of pairs (docs/sweeps.md), each checked by
+    the scenario like any other value, before anything flies."""
+    spec_path = tmp_path / "linked.toml"
+    spec_path.write_text(f'base = "{REPO / "tests" / "scenarios" / "short_gyro_fault.toml"}"\n[axes]\n'
+                         '"sensor_faults.0.unit, sensor_faults.0.type" = [["gyro", "stuck"], ["vio", "delayed"]]\n'
+                         'controller = ["intsmc", "ntsmc"]\n')
+    spec = load_spec(spec_path)
+    assert spec.axis_names == ("sensor_faults.0.unit", "sensor_faults.0.type", "controller")
+    points = plan_points(spec)
+    assert [(p.scenario.sensor_faults[0].unit, p.scenario.sensor_faults[0].type, p.controller) for p in points] == [
+        ("gyro", "stuck", "intsmc"), ("gyro", "stuck", "ntsmc"), ("vio", "delayed", "intsmc"), ("vio", "delayed", "ntsmc")]
+    assert all(p.scenario.sensor_faults[1].type == "ok" for p in points)  # the base's other entry stays
+    assert len({p.key for p in points}) == 4
+    spec_path.write_text(spec_path.read_text().replace('"delayed"', '"late"'))
+    with pytest.raises(ValueError, match="sensor fault type must be one of"):
+        plan_points(load_spec(spec_path))
+
+
+def test_sweep_table_writes_exactly_the_rows_of_the_results_it_is_given(tmp_path):
+    """`ground sweep-table`: the [table] columns of a results.csv (with the spec's own results
+    columns), one Markdown row per CSV row in its order, between the page's markers; the rest
+    of the page is kept byte for byte."""
+    from ground.report import block_markers, sweep_table
+
+    page = tmp_path / "page.md"
+    begin, end = block_markers("flights")
+    page.write_text(f"# Title\n\nbefore | text\n{begin}\nstale\n{end}\nafter\n")
+    spec_path = tmp_path / "table.toml"
+    spec_path.write_text(f'base = "{REPO / "tests" / "scenarios" / "short_gyro_fault.toml"}"\n'
+                         'results = ["sensor_faults.max_ep_after_fault_m", "sensor_faults.flagged"]\n[axes]\n'
+                         '"sensor_faults.0.unit, sensor_faults.0.type" = [["gyro", "stuck"], ["vio", "delayed"]]\n'
+                         'controller = ["intsmc", "ntsmc"]\n[table]\npage = "page.md"\nblock = "flights"\n'
+                         'columns = ["sensor_faults.0.type", "controller", "crash_time_s", "max_ep_after_fault_m", "flagged"]\n'
+                         'labels = { crash_time_s = "lost at (s)" }\n')
+    spec = load_spec(spec_path)
+    points = plan_points(spec)
+    made = [{"crashed": i == 1, "crash_time_s": 11.232 if i == 1 else None,
+             "sensor_faults": {"max_ep_after_fault_m": (0.0009, 1.0, 96.234, 1.6171592e8)[i],
+                               "flagged": "Gyro #0 fail: STALE" if i < 2 else None}}
+            for i in range(len(points))]
+    _write_csv(tmp_path / "results.csv", spec.axis_names, [PointResult(p, "ok", r) for p, r in zip(points, made)],
+               spec.results)
+    assert sweep_table(spec_path, tmp_path / "results.csv") == page
+    assert page.read_text() == (
+        f"# Title\n\nbefore | text\n{begin}\n"
+        "| sensor_faults.0.type | controller | lost at (s) | max_ep_after_fault_m | flagged |\n|---|---|---|---|---|\n"
+        "| stuck | intsmc | — | 0.0009 | Gyro #0 fail: STALE |\n| stuck | ntsmc | 11.23 | 1.00 | Gyro #0 fail: STALE |\n"
+        "| delayed | intsmc | — | 96.23 | — |\n| delayed | ntsmc | — | 1.62e8 | — |\n"
+        f"{end}\nafter\n")
+    spec_path.write_text(spec_path.read_text().replace('"flagged"]', '"flaged"]'))
+    with pytest.raises(ValueError, match="'flaged': not a column"):
+        load_spec(spec_path)
+
