@@ -182,3 +182,18 @@ def test_sweep_table_writes_exactly_the_rows_of_the_results_it_is_given(tmp_path
     with pytest.raises(ValueError, match="'flaged': not a column"):
         load_spec(spec_path)
 
+
+def test_the_sensor_fault_table_in_the_docs_is_the_committed_results():
+    """docs/sensor-faults.md's table is what `ground sweep-table` makes of the study's results
+    (docs/envelope/sensor_faults.csv): regenerate it with the command the page gives."""
+    from ground.report import block_markers, csv_markdown
+
+    spec = load_spec(REPO / "sweeps" / "sensor_faults.toml")
+    begin, end = block_markers(spec.table.block)
+    page = spec.table.page.read_text()
+    assert page.count(begin) == 1 and page.count(end) == 1
+    table = csv_markdown(REPO / "docs" / "envelope" / "sensor_faults.csv", spec.table.columns, spec.table.labels)
+    assert page.partition(begin)[2].partition(end)[0] == f"\n{table}\n"
+    with open(REPO / "docs" / "envelope" / "sensor_faults.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == len(plan_points(spec)) and all(r["status"] == "ok" for r in rows)
