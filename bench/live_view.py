@@ -49,11 +49,12 @@ def viewer(url: str) -> None:
     if not client.connected.wait(15) or client.error is not None:
         raise SystemExit(f"viewer: cannot connect to {url}: {client.error}")
     print("ready", flush=True)
+    started = cpu_s(resource.RUSAGE_SELF)  # (its imports and start-up are not a viewer's cost)
     sys.stdin.read()
     client.stop()
     print(json.dumps({"messages": len(client.messages), "topics": len(client.by_topic()),
-                      "cpu_s": cpu_s(resource.RUSAGE_SELF), "error": repr(client.error) if client.error else None}),
-          flush=True)
+                      "cpu_s": cpu_s(resource.RUSAGE_SELF) - started, "startup_cpu_s": started,
+                      "error": repr(client.error) if client.error else None}), flush=True)
 
 
 def run_once(variant: str, duration: float, out: Path) -> dict:
@@ -77,7 +78,7 @@ def run_once(variant: str, duration: float, out: Path) -> dict:
                 watcher.kill()
                 raise RuntimeError("the viewer did not connect")
     own0, children0 = cpu_s(resource.RUSAGE_SELF), cpu_s(resource.RUSAGE_CHILDREN)
-    seen = {"messages": 0, "topics": 0, "cpu_s": 0.0}
+    seen = {"messages": 0, "topics": 0, "cpu_s": 0.0, "startup_cpu_s": 0.0}
     try:
         summary = run_scenario(scenario, "intsmc", out, duration_s=duration, options=options)
     finally:
@@ -91,8 +92,8 @@ def run_once(variant: str, duration: float, out: Path) -> dict:
     children = cpu_s(resource.RUSAGE_CHILDREN) - children0
     return {"rtf": timing["real_time_factor"], "session_wall_s": timing["session_wall_s"],
             # CPU of the whole run [s]: the plant and FC processes, this one (the ground script and
-            # the hub), the viewer
-            "cpu_stack_children_s": children - seen["cpu_s"],
+            # the hub), the viewer while it watched
+            "cpu_stack_children_s": children - seen["cpu_s"] - seen["startup_cpu_s"],
             "cpu_ground_and_hub_s": cpu_s(resource.RUSAGE_SELF) - own0,
             "cpu_viewer_s": seen["cpu_s"],
             "messages": seen["messages"], "topics": seen["topics"]}

@@ -32,6 +32,16 @@ def _xyz(messages) -> tuple[np.ndarray, np.ndarray]:
     return t, np.array([[m.x, m.y, m.z] for m in messages])
 
 
+def last_lap(t: np.ndarray, p: np.ndarray, centre: np.ndarray, lap_s: float) -> tuple[np.ndarray, float, float]:
+    """The last `lap_s` of an orbit flown at times `t` through NED positions `p` about `centre`:
+    each sample's horizontal distance from the centre [m], the mean angular rate [rad/s, > 0
+    clockwise from above] and the angle swept [rad]."""
+    lap = t >= t[-1] - lap_s
+    d = p[lap, :2] - centre[:2]
+    theta = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    return np.hypot(d[:, 0], d[:, 1]), (theta[-1] - theta[0]) / (t[lap][-1] - t[lap][0]), theta[-1] - theta[0]
+
+
 def test_orbit_holds_radius_and_angular_rate_for_a_lap_then_any_mode_change_leaves_it(tmp_path):
     radius, speed = 2.0, 1.0  # clockwise (radius > 0), front to centre (yaw behaviour 0)
     rate = speed / radius
@@ -64,15 +74,11 @@ def test_orbit_holds_radius_and_angular_rate_for_a_lap_then_any_mode_change_leav
     assert len(status) >= 2 * (t[-1] - t[0]) * 0.9 and not after
     assert all(m.radius == radius and m.frame == mavlink.MAV_FRAME_GLOBAL for m in status)
     assert all(abs(m.x - here.lat) <= 20 and abs(m.y - here.lon) <= 20 for m in status), (status[0], here)
-    last_lap = t >= t[-1] - lap_s
-    d = p[last_lap, :2] - centre[:2]
-    distance = np.hypot(d[:, 0], d[:, 1])
+    distance, measured, swept = last_lap(t, p, centre, lap_s)
     assert np.abs(distance - radius).max() < RADIUS_TOL_M, distance
-    assert np.abs(p[last_lap, 2] - centre[2]).max() < RADIUS_TOL_M
-    theta = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-    measured = (theta[-1] - theta[0]) / (t[last_lap][-1] - t[last_lap][0])  # > 0: clockwise from above
+    assert np.abs(p[t >= t[-1] - lap_s, 2] - centre[2]).max() < RADIUS_TOL_M
     assert abs(measured - rate) < RATE_TOL * rate, (measured, rate)
-    assert theta[-1] - theta[0] > 2.0 * math.pi * (1.0 - RATE_TOL)  # a lap flown
+    assert swept > 2.0 * math.pi * (1.0 - RATE_TOL)  # a lap flown
     assert math.hypot(stopped.vx, stopped.vy) < 0.05  # Hold braked and holds
 
 

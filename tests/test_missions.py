@@ -86,6 +86,7 @@ def test_mavsdk_uploads_downloads_and_flies_three_waypoints_then_returns(tmp_pat
             raise
         texts = stack.gcs.texts()
         reached = stack.gcs.messages("MISSION_ITEM_REACHED")
+        positions = stack.gcs.messages("LOCAL_POSITION_NED")
     # The download gives back what was uploaded (MAVSDK converts the items both ways).
     got = out["downloaded"].mission_items
     assert len(got) == len(out["items"]) and out["rtl_after"]
@@ -99,6 +100,9 @@ def test_mavsdk_uploads_downloads_and_flies_three_waypoints_then_returns(tmp_pat
     seqs = [m.seq for m in reached]
     assert seqs == sorted(seqs) and len(set(seqs)) == seqs[-1] + 1
     final = out["final"]
+    # (What MAVSDK holds is the FC's own last position, not a default: the GCS link saw the same.)
+    last = positions[-1]
+    assert (final.north_m, final.east_m, final.down_m) == pytest.approx((last.x, last.y, last.z), abs=1e-3)
     landing_error = math.hypot(final.north_m, final.east_m)
     print(f"landing {landing_error:.3f} m from home", file=sys.stderr)
     assert landing_error < LANDING_BOUND_M and abs(final.down_m) < 0.05 and not out["in_air"]

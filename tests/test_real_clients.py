@@ -13,6 +13,7 @@ whatever the clock.
 from __future__ import annotations
 
 import asyncio
+import json
 import math
 import os
 import signal
@@ -21,10 +22,12 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from fc.controllers.registry import parameter_table
-from tests.support.processes import Stack
+from sitl_common.mavlink_io import mavlink
+from tests.support.processes import REPO, Stack
 
 SQUARE_SIDE_M = 2.0
 CORNER_TOLERANCE_M = 0.2
@@ -131,6 +134,34 @@ def test_mavsdk_arm_takeoff_offboard_square_land(tmp_path):
     assert "Disarmed by landing" in texts
 
 
+async def _mavsdk_orbit(fc_api_port: int, radius_m: float, speed_m_s: float, log: list[str]) -> dict:
+    """MAVSDK's action.do_orbit (MAV_CMD_DO_ORBIT as COMMAND_INT, the centre in lat/lon and
+    AMSL altitude) about where the vehicle hovers after takeoff, front to the centre."""
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.action import ActionAsync, OrbitYawBehavior
+    from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+
+    out: dict = {}
+    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with Mavsdk(config) as drone_sdk:
+        await drone_sdk.add_any_connection(f"udpout://127.0.0.1:{fc_api_port}")
+        system = await drone_sdk.first_autopilot(timeout_s=20.0)
+        assert system is not None, "MAVSDK found no autopilot"
+        telemetry, action = TelemetryAsync(system), ActionAsync(system)
+        await _until(telemetry.subscribe_health_all_ok(), bool, 30.0, "health_all_ok")
+        await asyncio.wait_for(action.arm(), 10.0)
+        await asyncio.wait_for(action.takeoff(), 10.0)
+        await _until(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 30.0, "Hold after takeoff")
+        log.append("takeoff")
+        centre = await telemetry.position()
+        out["centre_ned"] = (await telemetry.position_velocity_ned()).position
+        await asyncio.wait_for(action.do_orbit(radius_m, speed_m_s, OrbitYawBehavior.HOLD_FRONT_TO_CIRCLE_CENTER,
+                                               centre.latitude_deg, centre.longitude_deg,
+                                               centre.absolute_altitude_m), 10.0)
+        log.append("orbit accepted")
+    return out
+
+
 async def _mavsdk_inject(fc_api_port: int) -> dict:
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.failure import FailureAsync, FailureError, FailureResult, FailureType, FailureUnit
@@ -188,6 +219,75 @@ def test_mavsdk_failure_inject_is_acknowledged(tmp_path):
     assert rotor2 == [0.0, 1.0], events
     gps = [m["sensor_fault"]["type"] for m in events if m["kind"] == "SensorFaultEvent"]
     assert gps == ["OFF", "OK"], events
+
+
+def test_mavsdk_do_orbit_is_flown_about_its_centre_facing_it(tmp_path):
+    """MAVSDK's action.do_orbit is accepted (MAVSDK raises on anything else) and flown as the
+    pymavlink orbit test measures it (tests/test_fc_guidance.py: radius within RADIUS_TOL_M,
+    angular rate v/r within RATE_TOL, a lap), the nose on the centre (yaw behaviour 0) within
+    10°, in Orbit mode."""
+    from fc.vehicle.modes import FlightMode
+    from tests.test_fc_guidance import RADIUS_TOL_M, RATE_TOL, _xyz, last_lap
+
+    radius, speed = 2.0, 1.0
+    rate, log = speed / radius, []
+    with Stack(tmp_path) as stack:
+        g = stack.gcs
+        try:
+            out = asyncio.run(asyncio.wait_for(_mavsdk_orbit(stack.fc.ports["api"], radius, speed, log), 120.0))
+        except BaseException:
+            print("MAVSDK steps done:", log, "\nFC said:", g.texts(), file=sys.stderr)
+            raise
+        cursor = g.mark()
+        g.stream_position(50.0)
+        assert g.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, 20_000).result == mavlink.MAV_RESULT_ACCEPTED
+        lap_s = 2.0 * math.pi / rate
+        g.wait_fc_seconds(8.0 + 1.2 * lap_s, timeout_s=120.0)
+        mode = g.heartbeat_now().custom_mode
+        t, p = _xyz(g.messages("LOCAL_POSITION_NED", cursor))
+        attitude = g.messages("ATTITUDE", cursor)
+    assert mode == FlightMode.ORBIT.custom_mode
+    c = out["centre_ned"]
+    centre = np.array([c.north_m, c.east_m, c.down_m])
+    distance, measured, swept = last_lap(t, p, centre, lap_s)
+    assert np.abs(distance - radius).max() < RADIUS_TOL_M, distance
+    assert abs(measured - rate) < RATE_TOL * rate and swept > 2.0 * math.pi * (1.0 - RATE_TOL), (measured, swept)
+    # Facing the centre: the heading is the bearing from the vehicle to it (the position
+    # interpolated to each ATTITUDE's FC time).
+    ta = np.array([m.time_boot_ms for m in attitude]) * 1e-3
+    yaw = np.array([m.yaw for m in attitude])
+    late = ta >= t[-1] - lap_s
+    north, east = (np.interp(ta[late], t, p[:, k]) for k in (0, 1))
+    errors = np.abs(np.remainder(yaw[late] - np.arctan2(centre[1] - east, centre[0] - north) + np.pi, 2 * np.pi) - np.pi)
+    assert late.sum() > 10 and errors.max() < math.radians(10.0), np.degrees(errors.max())
+
+
+def test_mavsdk_grpc_api_scripts_are_answered_and_flown(tmp_path):
+    """The scripts of the issue, on MAVSDK's gRPC API (mavsdk-grpc; tests/support/grpc_client.py,
+    in a private network namespace: its server's gRPC port listens on every interface): GPS
+    failure injected and cleared (MAVSDK accepts both answers), offboard attitude flown (the
+    10° roll reached, pitch level), do_orbit flown out to its circle, Position mode from the
+    sticks moved by full roll deflection; each within its wall timeout, in the FC's modes."""
+    import shutil
+
+    if shutil.which("ip") is None or subprocess.run(["unshare", "--net", "true"], capture_output=True).returncode:
+        pytest.skip("needs `unshare --net` and `ip` (root or user namespaces) to keep mavsdk_server's "
+                    "all-interfaces gRPC port off the network")
+    result = tmp_path / "grpc.json"
+    run = subprocess.run(["unshare", "--net", "--", "sh", "-c",
+                          f'ip link set lo up && exec "{sys.executable}" -m tests.support.grpc_client "{result}"'],
+                         cwd=REPO, capture_output=True, text=True, timeout=280)
+    assert run.returncode == 0 and result.exists(), run.stderr[-3000:]
+    out = json.loads(result.read_text())
+    assert "error" not in out, out
+    assert out["steps"] == ["gps failure injected and cleared", "took off", "offboard attitude flown", "orbiting",
+                            "moved by the sticks"], out
+    assert abs(out["pitch_deg"]) < 3.0  # a roll, not a tilt in any direction
+    assert abs(out["orbit_distance_m"] - 2.0) < 0.25 and out["stick_move_m"] > 2.0
+    assert out["stick_mode"].endswith("POSCTL"), out["stick_mode"]
+    texts = out["fc_texts"]
+    assert {"Mode: Offboard", "Mode: Orbit", "Mode: Position"} <= set(texts), texts
+    assert any(t.startswith("command 420 accepted: gps off") for t in texts), texts
 
 
 # ------------------------------------------------------------------------------ MAVProxy
