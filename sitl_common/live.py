@@ -19,15 +19,19 @@ a live message exactly as it decodes the file's.
 * **Late joiners.** The hub keeps each channel's newest message (a history channel its last
   `Retain.last`; `/tf` also its first, the static world → ned) and sends them to a client when
   it subscribes, to that client only (the SDK's per-client sink id).
-* **Costs.** Without a viewer, a forwarder still sends its decimated datagrams (a few hundred
-  small ones per second); the hub's SDK drops messages for channels nobody subscribed. A viewer
-  that disconnects leaves nothing behind: the SDK unsubscribes it.
+* **Costs.** A forwarder sends each poll's records as one datagram (`publish_many`: one wake-up
+  of the hub per process and poll, not one per channel), with or without a viewer; the hub's
+  SDK drops messages for channels nobody subscribed. The hub's thread and the SDK's run at nice
+  +`LIVE_NICE`, so serving a viewer waits for the control loop. A viewer that disconnects
+  leaves nothing behind: the SDK unsubscribes it. Measured: bench/live_view.py,
+  docs/benchmarks.md.
 """
 
 from __future__ import annotations
 
 import collections
 import math
+import os
 import socket
 import struct
 import threading
@@ -57,11 +61,16 @@ READVERTISE_S = 1.0
 # viewer is sent at once (every channel's retained messages) on top of the stream.
 CLIENT_BACKLOG = 16384
 TIME_PERIOD_S = 0.02  # the hub tells viewers the simulated time at most this often [s of wall time]
+# The live view's threads (the hub's and the SDK's server threads) run at this much lower a
+# scheduling priority [nice steps]: on a machine whose cores the lockstep pair keeps busy, a
+# viewer's traffic must wait for the control loop, never the other way round.
+LIVE_NICE = 10
 _MAX_DATAGRAM = 65000
 _MAX_SOURCES = 16  # forwarders a hub keeps channels for
 _MAX_CHANNELS_PER_SOURCE = 256
-_OP_ADVERTISE, _OP_MESSAGE = b"A", b"M"
+_OP_ADVERTISE, _OP_MESSAGE, _OP_BATCH = b"A", b"M", b"B"
 _MESSAGE_HEAD = struct.Struct("<cIQ")  # op, channel key, log time [ns]
+_BATCH_ITEM = struct.Struct("<IQI")  # (after op "B", repeated) channel key, log time [ns], payload bytes
 _ADVERTISE_HEAD = struct.Struct("<cIHB")  # op, channel key, retain last, keep first
 _MCAP_MESSAGE_HEADER_BYTES = 31  # opcode, length, channel, sequence, log and publish time
 
@@ -103,6 +112,8 @@ class LiveSink(Protocol):
                   message_encoding: str, retain: Retain) -> None: ...
 
     def publish(self, key: int, log_time_ns: int, payload: bytes) -> None: ...
+
+    def publish_many(self, messages: list[tuple[int, int, bytes]]) -> None: ...
 
     def tick(self) -> None: ...
 
@@ -163,6 +174,7 @@ class LiveHub:
         self._udp.settimeout(0.05)
         self._udp.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
         self._running = True
+        self._lowered: set[str] = set()
         self._thread = threading.Thread(target=self._serve, name="live-hub", daemon=True)
         self._thread.start()
 
@@ -232,7 +244,28 @@ class LiveHub:
             self._time_sent_ns = latest
             self._server.broadcast_time(latest)
 
+    def _lower_priority(self) -> None:
+        """This thread and the SDK's server threads (tokio's workers) to nice +LIVE_NICE, once
+        each (Linux; elsewhere they keep the process's priority)."""
+        try:
+            tasks = os.listdir("/proc/self/task")
+        except OSError:
+            return
+        for tid in tasks:
+            if tid in self._lowered:
+                continue
+            try:
+                with open(f"/proc/self/task/{tid}/comm") as f:
+                    name = f.read().strip()
+                if int(tid) == threading.get_native_id() or name.startswith("tokio-"):
+                    os.setpriority(os.PRIO_PROCESS, int(tid), os.getpriority(os.PRIO_PROCESS, int(tid)) + LIVE_NICE)
+                    self._lowered.add(tid)
+            except (OSError, ValueError):  # (a thread that ended meanwhile)
+                continue
+
     def _serve(self) -> None:
+        self._lower_priority()
+        next_check = time.monotonic() + READVERTISE_S
         recv = self._udp.recvfrom
         while self._running:
             try:
@@ -249,10 +282,22 @@ class LiveHub:
             except (ValueError, struct.error, UnicodeDecodeError):
                 self.refused += 1
             self.tick()
+            if time.monotonic() >= next_check:  # (the SDK may start threads later)
+                next_check = time.monotonic() + READVERTISE_S
+                self._lower_priority()
 
     def _datagram(self, data: bytes, sender: tuple[str, int]) -> None:
         op = data[:1]
-        if op == _OP_MESSAGE:
+        if op == _OP_BATCH:
+            pos, end = 1, len(data)
+            while pos < end:
+                key, t_ns, n = _BATCH_ITEM.unpack_from(data, pos)
+                pos += _BATCH_ITEM.size
+                if pos + n > end:
+                    raise ValueError("truncated live batch")
+                self.publish(sender, key, t_ns, data[pos:pos + n])
+                pos += n
+        elif op == _OP_MESSAGE:
             _, key, t_ns = _MESSAGE_HEAD.unpack_from(data, 0)
             self.publish(sender, key, t_ns, data[_MESSAGE_HEAD.size:])
         elif op == _OP_ADVERTISE:
@@ -299,6 +344,10 @@ class _LocalSource:
     def publish(self, key: int, log_time_ns: int, payload: bytes) -> None:
         self.hub.publish(self._name, key, log_time_ns, payload)
 
+    def publish_many(self, messages: list[tuple[int, int, bytes]]) -> None:
+        for key, log_time_ns, payload in messages:
+            self.hub.publish(self._name, key, log_time_ns, payload)
+
     def tick(self) -> None:
         return None
 
@@ -337,6 +386,23 @@ class LiveForwarder:
             self.dropped += 1
             return
         self._send(_MESSAGE_HEAD.pack(_OP_MESSAGE, key, log_time_ns) + payload)
+
+    def publish_many(self, messages: list[tuple[int, int, bytes]]) -> None:
+        """A poll's records in as few datagrams as hold them: one wake-up of the hub's thread
+        instead of one per channel (the hub shares the machine with the control loop)."""
+        parts, size = [_OP_BATCH], 1
+        for key, log_time_ns, payload in messages:
+            n = _BATCH_ITEM.size + len(payload)
+            if 1 + n > _MAX_DATAGRAM:
+                self.dropped += 1
+                continue
+            if size + n > _MAX_DATAGRAM:
+                self._send(b"".join(parts))
+                parts, size = [_OP_BATCH], 1
+            parts += (_BATCH_ITEM.pack(key, log_time_ns, len(payload)), payload)
+            size += n
+        if size > 1:
+            self._send(b"".join(parts))
 
     def tick(self) -> None:
         now = time.monotonic()
@@ -436,14 +502,16 @@ class LiveTap:
         newest = n - 1 - np.unique(meta[seen:n, 0][::-1], return_index=True)[1]
         buf = queue.buf
         sent = self._sent_at
+        batch = []
         for row in newest.tolist():
             channel = int(meta[row, 0])
             if draining and now - sent.get(channel, -math.inf) < self.period_s:
                 continue
             sent[channel] = now
             start = int(meta[row - 1, 2]) if row > 0 else 0
-            self.sink.publish(channel, int(meta[row, 1]),
-                              buf[start + _MCAP_MESSAGE_HEADER_BYTES:int(meta[row, 2])].tobytes())
+            batch.append((channel, int(meta[row, 1]), buf[start + _MCAP_MESSAGE_HEADER_BYTES:int(meta[row, 2])].tobytes()))
+        if batch:
+            self.sink.publish_many(batch)
 
     @property
     def serving_port(self) -> int | None:

@@ -64,37 +64,45 @@ class LiveClient(threading.Thread):
             self.connected.set()
             if self.stop_event.is_set():
                 return
-            subscriptions: dict[int, int] = {}
             # (One recv per frame, no timeout task each: the client is the stand-in viewer
             # bench/live_view.py measures beside the stack, so it should cost what a viewer costs.
             # stop() closes the connection from outside, which ends the loop.)
-            async for frame in ws:
-                if isinstance(frame, str):
-                    op = json.loads(frame)
-                    if op["op"] == "advertise":
-                        subs = []
-                        for channel in op["channels"]:
-                            self.channels[channel["id"]] = channel
-                            sub_id = len(subscriptions) + 1
-                            subscriptions[sub_id] = channel["id"]
-                            subs.append({"id": sub_id, "channelId": channel["id"]})
-                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-                elif frame[0] == 0x01:  # Message Data: subscription id, log time, payload
-                    sub_id, t_ns = struct.unpack_from("<IQ", frame, 1)
-                    self.messages.append((subscriptions[sub_id], t_ns, bytes(frame[13:])))
-                    if self.stop_after is not None and len(self.messages) >= self.stop_after:
-                        return  # disconnect mid-run
-                elif frame[0] == 0x02:  # Time
-                    self.times.append(struct.unpack_from("<Q", frame, 1)[0])
-            if not self.stop_event.is_set():
+            try:
+                await self._receive(ws)
+            except websockets.ConnectionClosed:
+                if not self.stop_event.is_set():
+                    raise
+                return  # (stop() closed it: how the closing handshake went is not the test's)
+            if not self.stop_event.is_set() and self.stop_after is None:
                 raise ConnectionError("the live server closed the connection")
+
+    async def _receive(self, ws) -> None:
+        subscriptions: dict[int, int] = {}
+        async for frame in ws:
+            if isinstance(frame, str):
+                op = json.loads(frame)
+                if op["op"] == "advertise":
+                    subs = []
+                    for channel in op["channels"]:
+                        self.channels[channel["id"]] = channel
+                        sub_id = len(subscriptions) + 1
+                        subscriptions[sub_id] = channel["id"]
+                        subs.append({"id": sub_id, "channelId": channel["id"]})
+                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+            elif frame[0] == 0x01:  # Message Data: subscription id, log time, payload
+                sub_id, t_ns = struct.unpack_from("<IQ", frame, 1)
+                self.messages.append((subscriptions[sub_id], t_ns, bytes(frame[13:])))
+                if self.stop_after is not None and len(self.messages) >= self.stop_after:
+                    return  # disconnect mid-run
+            elif frame[0] == 0x02:  # Time
+                self.times.append(struct.unpack_from("<Q", frame, 1)[0])
 
     def stop(self) -> None:
         self.stop_event.set()
         loop, ws = self._loop, self._ws
-        if loop is not None and ws is not None:
-            with contextlib.suppress(RuntimeError):  # the loop has ended already
-                asyncio.run_coroutine_threadsafe(ws.close(), loop)
+        if loop is not None and ws is not None and self.is_alive() and not loop.is_closed():
+            with contextlib.suppress(RuntimeError):  # (the loop ended meanwhile)
+                loop.call_soon_threadsafe(lambda: loop.create_task(ws.close()))
         self.join(timeout=10)
 
     def by_topic(self) -> dict[str, list[tuple[int, bytes]]]:
