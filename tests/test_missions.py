@@ -20,8 +20,8 @@ from pathlib import Path
 import pytest
 
 from sitl_common.geodesy import LocalTangentPlane
+from tests.support.clients import mavsdk_autopilot, run_client_script, until
 from tests.support.processes import Stack
-from tests.test_real_clients import _until
 
 WAYPOINTS_NE = [(4.0, 0.0), (4.0, 4.0), (0.0, 4.0)]  # m from home
 ALTITUDE_M = 3.0
@@ -30,7 +30,6 @@ LANDING_BOUND_M = 0.2
 
 
 async def _mavsdk_mission(port: int, log: list[str]) -> dict:
-    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.mission import MissionAsync
     from mavsdk.asyncio.plugins.param import ParamAsync
@@ -38,13 +37,10 @@ async def _mavsdk_mission(port: int, log: list[str]) -> dict:
     from mavsdk.plugins.mission import MissionItem, MissionPlan
 
     out: dict = {}
-    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(config) as sdk:
-        await sdk.add_any_connection(f"udpout://127.0.0.1:{port}")
-        system = await sdk.first_autopilot(timeout_s=20.0)
+    async with mavsdk_autopilot(port) as system:
         telemetry, action, mission, param = TelemetryAsync(system), ActionAsync(system), MissionAsync(system), ParamAsync(system)
-        await _until(telemetry.subscribe_health_all_ok(), bool, 30.0, "health_all_ok")
-        home = await _until(telemetry.subscribe_home(), lambda h: math.isfinite(h.latitude_deg), 10.0, "home")
+        await until(telemetry.subscribe_health_all_ok(), bool, 30.0, "health_all_ok")
+        home = await until(telemetry.subscribe_home(), lambda h: math.isfinite(h.latitude_deg), 10.0, "home")
         plane = LocalTangentPlane(home.latitude_deg, home.longitude_deg, home.absolute_altitude_m)
         # Return: climb to 4 m, descend to 2 m above home, then land (PX4's RTL_* parameters).
         await param.set_param_float("RTL_RETURN_ALT", 4.0)
@@ -65,11 +61,11 @@ async def _mavsdk_mission(port: int, log: list[str]) -> dict:
         await asyncio.wait_for(mission.start_mission(), 10.0)
         log.append("started")
 
-        out["return_mode"] = await _until(telemetry.subscribe_flight_mode(),
+        out["return_mode"] = await until(telemetry.subscribe_flight_mode(),
                                           lambda m: m == FlightMode.RETURN_TO_LAUNCH, 90.0, "Return after the mission")
         out["finished"] = await mission.is_mission_finished()
         log.append("returning")
-        await _until(telemetry.subscribe_armed(), lambda armed: not armed, 90.0, "disarmed after Return")
+        await until(telemetry.subscribe_armed(), lambda armed: not armed, 90.0, "disarmed after Return")
         out["final"] = (await telemetry.position_velocity_ned()).position
         out["in_air"] = await telemetry.in_air()
         log.append("disarmed")
@@ -79,11 +75,7 @@ async def _mavsdk_mission(port: int, log: list[str]) -> dict:
 def test_mavsdk_uploads_downloads_and_flies_three_waypoints_then_returns(tmp_path):
     log: list[str] = []
     with Stack(tmp_path) as stack:
-        try:
-            out = asyncio.run(asyncio.wait_for(_mavsdk_mission(stack.fc.ports["api"], log), 200.0))
-        except BaseException:
-            print("MAVSDK steps done:", log, "\nFC said:", stack.gcs.texts(), file=sys.stderr)
-            raise
+        out = run_client_script(_mavsdk_mission(stack.fc.ports["api"], log), 200.0, log, stack)
         texts = stack.gcs.texts()
         reached = stack.gcs.messages("MISSION_ITEM_REACHED")
         positions = stack.gcs.messages("LOCAL_POSITION_NED")

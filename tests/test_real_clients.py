@@ -15,18 +15,15 @@ from __future__ import annotations
 import asyncio
 import json
 import math
-import os
-import signal
 import subprocess
 import sys
-import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from fc.controllers.registry import parameter_table
 from sitl_common.mavlink_io import mavlink
+from tests.support.clients import mavsdk_autopilot, run_client_script, run_mavproxy_until, until
 from tests.support.processes import REPO, Stack
 
 SQUARE_SIDE_M = 2.0
@@ -37,46 +34,25 @@ TAKEOFF_ALT_M = 2.5  # MIS_TAKEOFF_ALT, which MAVSDK's takeoff leaves to the veh
 # ------------------------------------------------------------------------------ MAVSDK
 
 
-async def _until(stream, predicate, timeout_s: float, what: str):
-    """The first item of an async generator that satisfies `predicate`, within a wall timeout."""
-    async def scan():
-        async for item in stream:
-            if predicate(item):
-                return item
-        raise AssertionError(f"{what}: stream ended")
-
-    try:
-        return await asyncio.wait_for(scan(), timeout_s)
-    except asyncio.TimeoutError:
-        raise AssertionError(f"{what}: not within {timeout_s} s") from None
-    finally:
-        await stream.aclose()
-
-
 async def _mavsdk_flight(fc_api_port: int, log: list[str]) -> dict:
-    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw
     from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
     out: dict = {}
-    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(config) as drone_sdk:
-        await drone_sdk.add_any_connection(f"udpout://127.0.0.1:{fc_api_port}")
-        system = await drone_sdk.first_autopilot(timeout_s=20.0)
-        assert system is not None, "MAVSDK found no autopilot"
+    async with mavsdk_autopilot(fc_api_port) as system:
         telemetry, action, offboard = TelemetryAsync(system), ActionAsync(system), OffboardAsync(system)
 
         # health_all_ok: gyro/accel/mag calibrated, local + global position, home position.
-        await _until(telemetry.subscribe_health_all_ok(), bool, 30.0, "health_all_ok")
+        await until(telemetry.subscribe_health_all_ok(), bool, 30.0, "health_all_ok")
         out["health"] = await telemetry.health()
         log.append("healthy")
         out["takeoff_altitude"] = await asyncio.wait_for(action.get_takeoff_altitude(), 10.0)
         await asyncio.wait_for(action.arm(), 10.0)
         await asyncio.wait_for(action.takeoff(), 10.0)
         log.append("takeoff")
-        await _until(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 30.0, "Hold after takeoff")
-        await _until(telemetry.subscribe_position_velocity_ned(),
+        await until(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 30.0, "Hold after takeoff")
+        await until(telemetry.subscribe_position_velocity_ned(),
                      lambda p: abs(p.position.down_m + TAKEOFF_ALT_M) < CORNER_TOLERANCE_M, 30.0, "takeoff altitude")
         out["in_air"] = await telemetry.in_air()
         here = (await telemetry.position_velocity_ned()).position
@@ -86,14 +62,14 @@ async def _mavsdk_flight(fc_api_port: int, log: list[str]) -> dict:
         await offboard.set_position_ned(PositionNedYaw(north, east, down, 0.0))
         await asyncio.wait_for(offboard.start(), 10.0)
         log.append("offboard")
-        out["offboard_mode"] = await _until(telemetry.subscribe_flight_mode(),
+        out["offboard_mode"] = await until(telemetry.subscribe_flight_mode(),
                                             lambda m: m == FlightMode.OFFBOARD, 10.0, "Offboard mode")
         corners = [(north + SQUARE_SIDE_M, east), (north + SQUARE_SIDE_M, east + SQUARE_SIDE_M),
                    (north, east + SQUARE_SIDE_M), (north, east)]
         out["corners"] = []
         for n, e in corners:
             await offboard.set_position_ned(PositionNedYaw(n, e, down, 0.0))
-            reached = await _until(
+            reached = await until(
                 telemetry.subscribe_position_velocity_ned(),
                 lambda p, n=n, e=e: math.dist((p.position.north_m, p.position.east_m, p.position.down_m),
                                               (n, e, down)) < CORNER_TOLERANCE_M,
@@ -101,11 +77,11 @@ async def _mavsdk_flight(fc_api_port: int, log: list[str]) -> dict:
             out["corners"].append(((n, e, down), reached.position))
             log.append(f"corner {n:.1f} {e:.1f}")
         await asyncio.wait_for(offboard.stop(), 10.0)
-        out["after_offboard"] = await _until(telemetry.subscribe_flight_mode(),
+        out["after_offboard"] = await until(telemetry.subscribe_flight_mode(),
                                              lambda m: m != FlightMode.OFFBOARD, 10.0, "offboard stop")
         await asyncio.wait_for(action.land(), 10.0)
         log.append("land")
-        await _until(telemetry.subscribe_armed(), lambda armed: not armed, 60.0, "auto-disarm after landing")
+        await until(telemetry.subscribe_armed(), lambda armed: not armed, 60.0, "auto-disarm after landing")
         out["final"] = (await telemetry.position_velocity_ned()).position
         log.append("disarmed")
     return out
@@ -117,11 +93,7 @@ def test_mavsdk_arm_takeoff_offboard_square_land(tmp_path):
     assert mavsdk.__version__.startswith("4."), mavsdk.__version__
     log: list[str] = []
     with Stack(tmp_path) as stack:
-        try:
-            out = asyncio.run(asyncio.wait_for(_mavsdk_flight(stack.fc.ports["api"], log), 150.0))
-        except BaseException:
-            print("MAVSDK steps done:", log, "\nFC said:", stack.gcs.texts(), file=sys.stderr)
-            raise
+        out = run_client_script(_mavsdk_flight(stack.fc.ports["api"], log), 150.0, log, stack)
         texts = stack.gcs.texts()
     health = out["health"]
     assert health.is_local_position_ok and health.is_global_position_ok and health.is_home_position_ok
@@ -137,21 +109,16 @@ def test_mavsdk_arm_takeoff_offboard_square_land(tmp_path):
 async def _mavsdk_orbit(fc_api_port: int, radius_m: float, speed_m_s: float, log: list[str]) -> dict:
     """MAVSDK's action.do_orbit (MAV_CMD_DO_ORBIT as COMMAND_INT, the centre in lat/lon and
     AMSL altitude) about where the vehicle hovers after takeoff, front to the centre."""
-    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync, OrbitYawBehavior
     from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
     out: dict = {}
-    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(config) as drone_sdk:
-        await drone_sdk.add_any_connection(f"udpout://127.0.0.1:{fc_api_port}")
-        system = await drone_sdk.first_autopilot(timeout_s=20.0)
-        assert system is not None, "MAVSDK found no autopilot"
+    async with mavsdk_autopilot(fc_api_port) as system:
         telemetry, action = TelemetryAsync(system), ActionAsync(system)
-        await _until(telemetry.subscribe_health_all_ok(), bool, 30.0, "health_all_ok")
+        await until(telemetry.subscribe_health_all_ok(), bool, 30.0, "health_all_ok")
         await asyncio.wait_for(action.arm(), 10.0)
         await asyncio.wait_for(action.takeoff(), 10.0)
-        await _until(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 30.0, "Hold after takeoff")
+        await until(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 30.0, "Hold after takeoff")
         log.append("takeoff")
         centre = await telemetry.position()
         out["centre_ned"] = (await telemetry.position_velocity_ned()).position
@@ -163,15 +130,10 @@ async def _mavsdk_orbit(fc_api_port: int, radius_m: float, speed_m_s: float, log
 
 
 async def _mavsdk_inject(fc_api_port: int) -> dict:
-    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.failure import FailureAsync, FailureError, FailureResult, FailureType, FailureUnit
 
     out: dict = {}
-    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(config) as drone_sdk:
-        await drone_sdk.add_any_connection(f"udpout://127.0.0.1:{fc_api_port}")
-        system = await drone_sdk.first_autopilot(timeout_s=20.0)
-        assert system is not None, "MAVSDK found no autopilot"
+    async with mavsdk_autopilot(fc_api_port) as system:
         failure = FailureAsync(system)
         # Routed to the plant; the ACK must come back as the autopilot's, or MAVSDK drops it
         # ("Received ack for not-existing command: 420") and times out.
@@ -233,11 +195,7 @@ def test_mavsdk_do_orbit_is_flown_about_its_centre_facing_it(tmp_path):
     rate, log = speed / radius, []
     with Stack(tmp_path) as stack:
         g = stack.gcs
-        try:
-            out = asyncio.run(asyncio.wait_for(_mavsdk_orbit(stack.fc.ports["api"], radius, speed, log), 120.0))
-        except BaseException:
-            print("MAVSDK steps done:", log, "\nFC said:", g.texts(), file=sys.stderr)
-            raise
+        out = run_client_script(_mavsdk_orbit(stack.fc.ports["api"], radius, speed, log), 120.0, log, stack)
         cursor = g.mark()
         g.stream_position(50.0)
         assert g.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, 20_000).result == mavlink.MAV_RESULT_ACCEPTED
@@ -293,39 +251,12 @@ def test_mavsdk_grpc_api_scripts_are_answered_and_flown(tmp_path):
 # ------------------------------------------------------------------------------ MAVProxy
 
 
-def _mavproxy_exe() -> str:
-    exe = Path(sys.executable).with_name("mavproxy.py")
-    assert exe.exists(), f"MAVProxy is not installed in {exe.parent} (make setup installs it)"
-    return str(exe)
-
-
 def test_mavproxy_downloads_every_parameter(tmp_path):
-    exe = _mavproxy_exe()
     tlog = tmp_path / "run.tlog"
     with Stack(tmp_path / "stack") as stack:
         port = stack.fc.ports["gcs"]  # MAVProxy is a second ground station on the GCS link
         expected = len(parameter_table())  # the FC's whole table, the controllers' parameters included
-        out_path = tmp_path / "mavproxy.out"
-        with open(out_path, "wb") as out:
-            proc = subprocess.Popen(
-                [sys.executable, exe, f"--master=udpout:127.0.0.1:{port}", "--daemon", f"--logfile={tlog}",
-                 f"--state-basedir={tmp_path}", "--source-system=255"],
-                cwd=tmp_path, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
-                env={**os.environ, "MAVLINK20": "1"})
-            try:
-                deadline = time.monotonic() + 60.0
-                while f"Received {expected} parameters" not in out_path.read_text(errors="replace"):
-                    assert proc.poll() is None, out_path.read_text(errors="replace")
-                    assert time.monotonic() < deadline, out_path.read_text(errors="replace")
-                    time.sleep(0.1)
-            finally:
-                proc.send_signal(signal.SIGTERM)
-                try:
-                    proc.wait(timeout=15.0)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait(timeout=5.0)
-                    raise AssertionError("MAVProxy did not stop within 15 s of SIGTERM") from None
+        run_mavproxy_until(tmp_path, port, f"Received {expected} parameters", f"--logfile={tlog}")
         assert stack.fc.alive()
 
     from pymavlink import mavutil

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import struct
 import subprocess
 import sys
@@ -26,6 +25,7 @@ from sitl_common.signing import (
     timestamp_now,
 )
 from sitl_common.sim_protocol import FC_COMPONENT_ID, SYSTEM_ID
+from tests.support.clients import run_mavproxy_until
 from tests.support.fc_peer import GcsPeer
 from tests.support.processes import REPO, FcProcess, Stack
 
@@ -259,33 +259,11 @@ def test_mavproxy_signs_against_a_signed_fc(tmp_path):
     """MAVProxy's `signing key PASSPHRASE` (its signing module, loaded by default) against an
     FC started with that passphrase: its parameter download, which the FC answers only when
     signed, completes."""
-    from tests.test_real_clients import _mavproxy_exe
-
-    exe = _mavproxy_exe()
     key_file = _key_file(tmp_path)
     with Stack(tmp_path / "stack", fc_args=("--script-hold", "--signing-key-file", str(key_file)),
                gcs_signing_key=KEY) as stack:
         expected = _count(stack.gcs)  # (the FC's table: the built-in one and what controllers registered)
-        out_path = tmp_path / "mavproxy.out"
-        with open(out_path, "wb") as out:
-            proc = subprocess.Popen(
-                [sys.executable, exe, f"--master=udpout:127.0.0.1:{stack.fc.ports['gcs']}", "--daemon",
-                 f"--state-basedir={tmp_path}", "--source-system=255", "--nowait",
-                 f"--cmd=signing key {PASSPHRASE}"],
-                cwd=tmp_path, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
-                env={**os.environ, "MAVLINK20": "1"})
-            try:
-                deadline = time.monotonic() + 60.0
-                while f"Received {expected} parameters" not in out_path.read_text(errors="replace"):
-                    assert proc.poll() is None, out_path.read_text(errors="replace")
-                    assert time.monotonic() < deadline, out_path.read_text(errors="replace")
-                    time.sleep(0.1)
-            finally:
-                proc.send_signal(signal.SIGTERM)
-                try:
-                    proc.wait(timeout=15.0)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait(timeout=5.0)
-        assert "Setup signing key" in out_path.read_text(errors="replace")
+        output = run_mavproxy_until(tmp_path, stack.fc.ports["gcs"], f"Received {expected} parameters", "--nowait",
+                                    f"--cmd=signing key {PASSPHRASE}")
+        assert "Setup signing key" in output
         assert stack.fc.alive()

@@ -998,33 +998,29 @@ class Commander:
         """Position mode: limits MPC_VEL_MANUAL, MPC_Z_VEL_MAX_UP/DN, MPC_ACC_HOR, MPC_JERK_MAX
         and MPC_MAN_Y_MAX, then the sticks' targets."""
         cfg = self._cfg
-        shaping = cfg.sticks
-        smooth, yaw = self._use_smooth(), self._use_yaw_smooth()
-        smooth.set_limits(
-            [min(shaping.speed_xy_m_s, cfg.max_speed_xy_m_s)] * 2 + [shaping.speed_down_m_s],
-            [cfg.max_accel_m_s2, cfg.max_accel_m_s2, cfg.max_accel_z_m_s2],
-            cfg.max_jerk_manual_m_s3,
-            speed_min_m_s=[-min(shaping.speed_xy_m_s, cfg.max_speed_xy_m_s)] * 2 + [-shaping.speed_up_m_s],
-        )
-        yaw.set_limits(max(shaping.yaw_rate_rad_s, cfg.yaw_rate_max_rad_s), cfg.yaw_accel_max_rad_s2,
-                       cfg.yaw_jerk_max_rad_s3)
+        self._set_stick_limits(self._use_smooth(), min(cfg.sticks.speed_xy_m_s, cfg.max_speed_xy_m_s))
         self._follow_sticks(self._ref_time_us)
 
     def _configure_altitude(self) -> None:
         """Altitude mode: the smoother (MPC_Z_VEL_MAX_UP/DN, MPC_ACC_UP/DOWN_MAX) for the climb
         rate, the heading smoother for the yaw rate, the sticks' tilt for φ, θ."""
-        cfg, shaping, r = self._cfg, self._cfg.sticks, self._ref
+        r = self._ref
         if self._trans_gen is not _ALTITUDE:
             self._smooth.reset(r.position_ned_m, r.velocity_ned_m_s, r.accel_ned_m_s2)
             self._trans_gen = _ALTITUDE
-        self._smooth.set_limits(
-            [cfg.max_speed_xy_m_s, cfg.max_speed_xy_m_s, shaping.speed_down_m_s],
-            [cfg.max_accel_m_s2, cfg.max_accel_m_s2, cfg.max_accel_z_m_s2], cfg.max_jerk_manual_m_s3,
-            speed_min_m_s=[-cfg.max_speed_xy_m_s, -cfg.max_speed_xy_m_s, -shaping.speed_up_m_s])
-        yaw = self._use_yaw_smooth()
-        yaw.set_limits(max(shaping.yaw_rate_rad_s, cfg.yaw_rate_max_rad_s), cfg.yaw_accel_max_rad_s2,
-                       cfg.yaw_jerk_max_rad_s3)
+        self._set_stick_limits(self._smooth, self._cfg.max_speed_xy_m_s)
         self._follow_altitude_sticks(self._ref_time_us)
+
+    def _set_stick_limits(self, smooth, speed_xy_m_s: float) -> None:
+        """The limits of the modes the sticks fly: `speed_xy_m_s` across, MPC_Z_VEL_MAX_UP/DN,
+        MPC_ACC_HOR and MPC_ACC_UP/DOWN_MAX, MPC_JERK_MAX on `smooth`; MPC_MAN_Y_MAX (at least
+        the heading's own rate limit) on the heading smoother."""
+        cfg, shaping = self._cfg, self._cfg.sticks
+        smooth.set_limits([speed_xy_m_s] * 2 + [shaping.speed_down_m_s],
+                          [cfg.max_accel_m_s2, cfg.max_accel_m_s2, cfg.max_accel_z_m_s2], cfg.max_jerk_manual_m_s3,
+                          speed_min_m_s=[-speed_xy_m_s] * 2 + [-shaping.speed_up_m_s])
+        self._use_yaw_smooth().set_limits(max(shaping.yaw_rate_rad_s, cfg.yaw_rate_max_rad_s),
+                                          cfg.yaw_accel_max_rad_s2, cfg.yaw_jerk_max_rad_s3)
 
     def _follow_altitude_sticks(self, now_us: int) -> None:
         roll, pitch, v_d, yaw_rate = self._sticks.current(now_us, self._stick_timeout_us).tilt_targets(self._cfg.sticks)

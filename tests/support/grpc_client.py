@@ -25,22 +25,10 @@ import sys
 import tempfile
 from pathlib import Path
 
+from tests.support.clients import until
+
 ROLL_DEG = 10.0
 ORBIT_RADIUS_M, ORBIT_SPEED_M_S = 2.0, 1.0
-
-
-async def _first(stream, predicate, timeout_s: float, what: str):
-    """The first item of a MAVSDK stream that satisfies `predicate`, within a wall timeout."""
-    async def scan():
-        async for item in stream:
-            if predicate(item):
-                return item
-        raise AssertionError(f"{what}: stream ended")
-
-    try:
-        return await asyncio.wait_for(scan(), timeout_s)
-    except asyncio.TimeoutError:
-        raise AssertionError(f"{what}: not within {timeout_s} s") from None
 
 
 async def fly(api_port: int, hover_thrust: float, out: dict) -> None:
@@ -52,40 +40,40 @@ async def fly(api_port: int, hover_thrust: float, out: dict) -> None:
 
     drone = System()
     await drone.connect(system_address=f"udpout://127.0.0.1:{api_port}")
-    await _first(drone.core.connection_state(), lambda s: s.is_connected, 30.0, "connected")
-    await _first(drone.telemetry.health(), lambda h: h.is_global_position_ok and h.is_home_position_ok, 30.0,
+    await until(drone.core.connection_state(), lambda s: s.is_connected, 30.0, "connected")
+    await until(drone.telemetry.health(), lambda h: h.is_global_position_ok and h.is_home_position_ok, 30.0,
                  "global position and home")
     # 1. Sensor failure injection, answered (each raises FailureError on anything but success).
     await asyncio.wait_for(drone.failure.inject(FailureUnit.SENSOR_GPS, FailureType.OFF, 0), 15.0)
     await asyncio.wait_for(drone.failure.inject(FailureUnit.SENSOR_GPS, FailureType.OK, 0), 15.0)
     out["steps"].append("gps failure injected and cleared")
-    await _first(drone.telemetry.health(), lambda h: h.is_armable and h.is_global_position_ok, 30.0, "armable")
+    await until(drone.telemetry.health(), lambda h: h.is_armable and h.is_global_position_ok, 30.0, "armable")
     # 2. Take off, then an offboard attitude.
     await asyncio.wait_for(drone.action.arm(), 15.0)
     await asyncio.wait_for(drone.action.takeoff(), 15.0)
-    await _first(drone.telemetry.position(), lambda p: p.relative_altitude_m > 2.2, 60.0, "takeoff altitude")
+    await until(drone.telemetry.position(), lambda p: p.relative_altitude_m > 2.2, 60.0, "takeoff altitude")
     out["steps"].append("took off")
-    yaw = (await _first(drone.telemetry.attitude_euler(), lambda a: True, 10.0, "attitude")).yaw_deg
+    yaw = (await until(drone.telemetry.attitude_euler(), lambda a: True, 10.0, "attitude")).yaw_deg
     await drone.offboard.set_attitude(Attitude(0.0, 0.0, yaw, hover_thrust))
     await asyncio.wait_for(drone.offboard.start(), 15.0)
     await drone.offboard.set_attitude(Attitude(ROLL_DEG, 0.0, yaw, hover_thrust / math.cos(math.radians(ROLL_DEG))))
-    reached = await _first(drone.telemetry.attitude_euler(), lambda a: abs(a.roll_deg - ROLL_DEG) < 1.0, 30.0,
+    reached = await until(drone.telemetry.attitude_euler(), lambda a: abs(a.roll_deg - ROLL_DEG) < 1.0, 30.0,
                            f"roll {ROLL_DEG}°")
     out["roll_deg"], out["pitch_deg"] = reached.roll_deg, reached.pitch_deg
     await drone.offboard.set_attitude(Attitude(0.0, 0.0, yaw, hover_thrust))
-    await _first(drone.telemetry.attitude_euler(), lambda a: abs(a.roll_deg) < 1.0, 30.0, "level again")
+    await until(drone.telemetry.attitude_euler(), lambda a: abs(a.roll_deg) < 1.0, 30.0, "level again")
     await asyncio.wait_for(drone.offboard.stop(), 15.0)
     await asyncio.wait_for(drone.action.hold(), 15.0)
     out["steps"].append("offboard attitude flown")
     # 3. Orbit about where it is now (it brakes in Hold first).
-    await _first(drone.telemetry.velocity_ned(), lambda v: math.hypot(v.north_m_s, v.east_m_s) < 0.2, 60.0,
+    await until(drone.telemetry.velocity_ned(), lambda v: math.hypot(v.north_m_s, v.east_m_s) < 0.2, 60.0,
                  "stopped in Hold")
-    centre = await _first(drone.telemetry.position(), lambda p: True, 10.0, "position")
-    here = (await _first(drone.telemetry.position_velocity_ned(), lambda p: True, 10.0, "local position")).position
+    centre = await until(drone.telemetry.position(), lambda p: True, 10.0, "position")
+    here = (await until(drone.telemetry.position_velocity_ned(), lambda p: True, 10.0, "local position")).position
     await asyncio.wait_for(drone.action.do_orbit(ORBIT_RADIUS_M, ORBIT_SPEED_M_S,
                                                  OrbitYawBehavior.HOLD_FRONT_TO_CIRCLE_CENTER, centre.latitude_deg,
                                                  centre.longitude_deg, centre.absolute_altitude_m), 15.0)
-    on_circle = await _first(
+    on_circle = await until(
         drone.telemetry.position_velocity_ned(),
         lambda p: abs(math.hypot(p.position.north_m - here.north_m, p.position.east_m - here.east_m)
                       - ORBIT_RADIUS_M) < 0.25 and math.hypot(p.velocity.north_m_s, p.velocity.east_m_s) > 0.5,
@@ -98,7 +86,7 @@ async def fly(api_port: int, hover_thrust: float, out: dict) -> None:
         await drone.manual_control.set_manual_control_input(0.0, 0.0, 0.5, 0.0)
         await asyncio.sleep(0.02)
     await asyncio.wait_for(drone.manual_control.start_position_control(), 15.0)
-    start = (await _first(drone.telemetry.position_velocity_ned(), lambda p: True, 10.0, "local position")).position
+    start = (await until(drone.telemetry.position_velocity_ned(), lambda p: True, 10.0, "local position")).position
 
     async def sticks() -> None:
         while True:
@@ -107,10 +95,10 @@ async def fly(api_port: int, hover_thrust: float, out: dict) -> None:
 
     feeder = asyncio.ensure_future(sticks())
     try:
-        moved = await _first(drone.telemetry.position_velocity_ned(),
+        moved = await until(drone.telemetry.position_velocity_ned(),
                              lambda p: math.hypot(p.position.north_m - start.north_m,
                                                   p.position.east_m - start.east_m) > 2.0, 60.0, "moved by the sticks")
-        out["stick_mode"] = str(await _first(drone.telemetry.flight_mode(), lambda m: True, 10.0, "mode"))
+        out["stick_mode"] = str(await until(drone.telemetry.flight_mode(), lambda m: True, 10.0, "mode"))
     finally:
         feeder.cancel()  # (the sticks fall silent: the FC's manual-control loss failsafe follows)
     out["stick_move_m"] = math.hypot(moved.position.north_m - start.north_m, moved.position.east_m - start.east_m)
