@@ -108,8 +108,10 @@ def warm_up(config: FcConfig) -> None:
     from fc.links import plant_link
     from fc.quadrotor import cascade
     from fc.vehicle import offboard_follow, reference
+    from sitl_common import mcap_log
 
     plant_link.warm_up()
+    mcap_log.warm_up()
     estimator.warm_up()
     reference.warm_up()
     offboard_follow.warm_up()

@@ -231,7 +231,9 @@ class FastStep:
 
 def warm_up(fc: FlightController) -> None:
     """Load the kernels (numba cache, or compile) before the first step: build the state and run
-    it on a datagram it hands back (read-only, as received datagrams are: numba types them apart)."""
+    it on a datagram it hands back, read-only (bytes, as recvfrom gives them) and writable (a
+    bytearray, as the realtime receive path may): numba types the two apart."""
     fast = FastStep(fc)
     fast.build()
-    fc_step(fast._state, np.frombuffer(bytes(4), np.uint8), -1, 0, False, -1, -1, 0, 0)
+    for data in (bytes(4), bytearray(4)):
+        fc_step(fast._state, np.frombuffer(data, np.uint8), -1, 0, False, -1, -1, 0, 0)

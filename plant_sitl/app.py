@@ -59,6 +59,7 @@ def warm_up(config: PlantConfig) -> None:
     encodes the log records. Without this the first step would take tens of milliseconds and a
     flight controller's first commands could arrive before any sensor data."""
     from plant_sitl import log
+    from sitl_common import mcap_log
     from sitl_common.mavlink_io import make_codec
 
     answer = mavlink.MAVLink_hil_actuator_controls_message(0, [0.5] * 4 + [0.0] * 12, 128, 1).pack(make_codec(1, 1))
@@ -69,6 +70,7 @@ def warm_up(config: PlantConfig) -> None:
         bridge.lockstep_answer(answer, sim.time_us)
         sim.step()
     log.warm_up()
+    mcap_log.warm_up()
     if config.clock.fast_step:
         from plant_sitl.bridge import fast_step
 

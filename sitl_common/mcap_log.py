@@ -309,6 +309,15 @@ def _first_close(times, ends, i, deadline, base, size_limit):
     return -1
 
 
+def warm_up() -> None:
+    """Load `_first_close` for both layouts a drain hands it (numba types them apart): columns
+    of the queue's rows (strided), and a single row's, which numpy calls contiguous. Without
+    this, a one-record drain compiles it mid-flight."""
+    rows = np.zeros((4, 3), np.int64)
+    for view in (rows[:, 1], rows[:1, 1]):
+        _first_close(view, view, 0, 1, 0, 1)
+
+
 class RecordQueue:
     """MCAP Message records encoded by compiled code, waiting in write order for `McapLog` to
     move them into its chunk. The log drains the queue before it writes anything else, and

@@ -260,10 +260,13 @@ class PlantLink:
 
 
 def warm_up() -> None:
-    """Load the frame kernels (numba cache, or compile) before the first plant datagram."""
+    """Load the frame kernels (numba cache, or compile) before the first plant datagram, for
+    read-only datagrams (bytes, as recvfrom gives them) and writable ones (a bytearray: the
+    realtime receive path, a proxy): numba types the two apart."""
     codec = make_codec(1, 25)
     sensor = mavlink.MAVLink_hil_sensor_message(1, *([0.0] * 13), 0, 0).pack(codec)
-    FrameDecoder([k for k, _ in _KINDS], [n for _, n in _KINDS]).decode(sensor)
-    PlantLink(("127.0.0.1", 9), Estimator(), 1, 1).handle(sensor)
+    for data in (bytes(sensor), bytearray(sensor)):
+        FrameDecoder([k for k, _ in _KINDS], [n for _, n in _KINDS]).decode(data)
+        PlantLink(("127.0.0.1", 9), Estimator(), 1, 1).handle(data)
     FrameEncoder([HIL_ACTUATOR_CONTROLS], [range(HIL_ACTUATOR_CONTROLS.slots)]).encode(
         codec, np.zeros(HIL_ACTUATOR_CONTROLS.slots))
