@@ -155,6 +155,7 @@ def warm_up() -> None:
 
     for record in (STATE, FORCES, ACTUATORS, BODY_TF):
         record.pack(np.zeros(record.slots))
+    VehicleScene().values(np.ones(4), np.ones(4))
     values = np.zeros(LOG_SIZE)
     fill_log_step(values, np.zeros(17), np.zeros(BREAKDOWN_SIZE), BD_SPECIFIC_FORCE.start, np.zeros(4), np.zeros(4),
                   np.zeros(3), False, False, False, 0, True, True)

@@ -23,6 +23,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from sitl_common.airframe import Airframe
+from sitl_common.jit import jit
 
 __all__ = [
     "PATH_SEGMENT_S",
@@ -117,6 +118,26 @@ class ProtobufTemplate:
         return out.tobytes()
 
 
+@jit
+def vehicle_values_kernel(effectiveness, thrust_n, lost, healthy, arrow_hover_m, hover_thrust_n, out):
+    """The vehicle scene's numbers (plant's idle moment, 25 Hz; numpy's small-array calls cost
+    60 µs here): per rotor its colour, `mu_colour`'s (μ within [0, 1], NaN as 0), for the disc
+    (out[0:12]) and the arrow (out[12 + 4 i: 15 + 4 i]), and the arrow's length, arrow_hover_m
+    at the hover thrust, 0 for a thrust that is not positive and finite (out[15 + 4 i])."""
+    for i in range(4):
+        m = effectiveness[i]
+        if not m > 0.0:  # (NaN too)
+            m = 0.0
+        elif m > 1.0:
+            m = 1.0
+        for c in range(3):
+            colour = lost[c] + (healthy[c] - lost[c]) * m
+            out[3 * i + c] = colour
+            out[12 + 4 * i + c] = colour
+        t = thrust_n[i]
+        out[15 + 4 * i] = arrow_hover_m * t / hover_thrust_n if 0.0 < t < math.inf else 0.0
+
+
 def _marks(n: int, base: float) -> list[float]:
     return [base + 0.0078125 * k for k in range(n)]  # exact binary fractions, all distinct
 
@@ -172,17 +193,12 @@ class VehicleScene:
         self.template = ProtobufTemplate(SceneUpdate(entities=[entity]).encode(), _marks(self._n_marks, 1000.0))
         self._values = np.zeros(self._n_marks)
 
-    def values(self, effectiveness: Sequence[float], thrust_n: Sequence[float]) -> np.ndarray:
-        """The template's numbers, in marker order (disc colours, then per arrow colour, length)."""
-        v = self._values
-        mu = np.nan_to_num(np.clip(np.asarray(effectiveness, np.float64), 0.0, 1.0), nan=0.0)  # (as mu_colour)
-        colours = _LOST_RGB + (_HEALTHY_RGB - _LOST_RGB) * mu[:, None]
-        v[:12] = colours.ravel()
-        arrows = v[12:].reshape(4, 4)
-        arrows[:, :3] = colours
-        thrust = np.nan_to_num(np.asarray(thrust_n, np.float64), nan=0.0, posinf=0.0, neginf=0.0)
-        arrows[:, 3] = ARROW_HOVER_LENGTH_M * np.maximum(thrust, 0.0) / self.hover_thrust_n
-        return v
+    def values(self, effectiveness: np.ndarray, thrust_n: np.ndarray) -> np.ndarray:
+        """The template's numbers, in marker order (disc colours, then per arrow colour, length):
+        `vehicle_values_kernel` (float64 arrays of 4)."""
+        vehicle_values_kernel(effectiveness, thrust_n, _LOST_RGB, _HEALTHY_RGB, ARROW_HOVER_LENGTH_M,
+                              self.hover_thrust_n, self._values)
+        return self._values
 
     def encode(self, time_ns: int, effectiveness: Sequence[float], thrust_n: Sequence[float]) -> bytes:
         return self.template.fill(time_ns, self.values(effectiveness, thrust_n))

@@ -295,6 +295,24 @@ def test_the_vehicle_scene_shows_the_fault_and_the_thrust(live_run):
             assert length == pytest.approx(ARROW_HOVER_LENGTH_M * thrust / (af.mass_kg * af.gravity_m_s2 / 4), rel=1e-5)
 
 
+def test_the_vehicle_scenes_numbers_are_mu_colour_and_the_arrow_rule():
+    """The compiled numbers of the vehicle scene (`vehicle_values_kernel`) are, bit for bit, the
+    library's: `mu_colour` for each rotor's disc and arrow, whatever μ (outside [0, 1], NaN,
+    ±inf), and an arrow ARROW_HOVER_LENGTH_M long at the hover thrust, none for a thrust that is
+    not positive and finite."""
+    from sitl_common.scene import ARROW_HOVER_LENGTH_M, VehicleScene, mu_colour
+
+    scene = VehicleScene()
+    hover = scene.hover_thrust_n
+    for mu, thrust in (([1.0, 0.37, 0.0, 1e-9], [hover, 0.5 * hover, 0.0, 3.7 * hover]),
+                       ([np.nan, 1.7, -0.2, np.inf], [np.nan, -1.0, np.inf, -np.inf])):
+        out = scene.values(np.array(mu), np.array(thrust))
+        for i in range(4):
+            assert tuple(out[3 * i:3 * i + 3]) == mu_colour(mu[i]) == tuple(out[12 + 4 * i:15 + 4 * i])
+            t = thrust[i]
+            assert out[15 + 4 * i] == (ARROW_HOVER_LENGTH_M * t / hover if np.isfinite(t) and t > 0 else 0.0)
+
+
 def test_the_live_view_does_not_change_the_run(live_run):
     from sitl_common.mcap_log import read_messages
 
