@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 from pathlib import Path
 from typing import Any
 
@@ -147,6 +148,9 @@ def fill_body_tf(out, time_ns, state):
     out[1] = time_ns % 1_000_000_000
     out[2], out[3], out[4] = state[0], state[1], state[2]
     out[5], out[6], out[7], out[8] = state[7], state[8], state[9], state[6]
+
+
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def warm_up() -> None:
@@ -347,8 +351,15 @@ class PlantLog:
     def _scene_if_due(self) -> None:
         step = self.sim.step_index
         if step % self.scene_every == 0 and step != self._scene_step:
-            self._scene_step = step
-            self.scene()
+            # SIGTERM (SystemExit, close_on_signals) waits until the scene is drawn and marked:
+            # interrupted in between, close() would skip or redraw it, and a lockstep log would
+            # depend on where the signal landed.
+            old = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+            try:
+                self.scene()
+                self._scene_step = step
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
     def scene(self) -> None:
         """The vehicle (μ colours, thrust arrows of the nominal μ k ω² of each rotor), each
