@@ -131,6 +131,10 @@ def _stack_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-fast-steps", action="store_true",
                    help="run every step through the library paths instead of the compiled steady steps "
                         "(the same results, slower)")
+    p.add_argument("--fresh-processes", action="store_true",
+                   help="start every plant and FC as a fresh interpreter, instead of forking it from a starter "
+                        "that has loaded them once (the default when a stack flies more than one flight: "
+                        "ground/warm_start.py; the same results)")
 
 
 def _batch_args(p: argparse.ArgumentParser) -> None:
@@ -474,7 +478,7 @@ def _fly_batch(flights, args, figures: bool, comparisons=(), quiet: bool | None 
     board = None if quiet else ProgressBoard()
     wall0 = time.monotonic()
     jobs = 1 if live_url is not None else _jobs(args, len(flights))
-    options = dataclasses.replace(_options(args, jobs), live_url=live_url)
+    options = dataclasses.replace(_options(args, jobs, len(flights)), live_url=live_url)
     outcomes = fly_batch(flights, jobs=jobs, figures=figures, comparisons=tuple(comparisons),
                          options=options, board=board)
     wall = time.monotonic() - wall0
@@ -525,15 +529,17 @@ def _scenario(args) -> int:
     return 0
 
 
-def _options(args, jobs: int = 1):
-    """The stack options of `jobs` stacks side by side (the busy-poll default depends on it)."""
+def _options(args, jobs: int = 1, flights: int = 1):
+    """The stack options of `jobs` stacks side by side flying `flights` (the busy-poll default
+    depends on the first; a warm start pays when a stack flies more than one flight)."""
     from ground.batch import default_spin_s
     from ground.processes import StackOptions
 
     spin = default_spin_s(jobs) if args.spin is None else args.spin
     if not (math.isfinite(spin) and 0.0 <= spin < 0.02):
         raise CliError("--spin must be in [0, 0.02) s")
-    return StackOptions(log_profile=args.log_profile, spin_s=spin, fast_steps=not args.no_fast_steps)
+    return StackOptions(log_profile=args.log_profile, spin_s=spin, fast_steps=not args.no_fast_steps,
+                        warm_start=flights > jobs and not args.fresh_processes)
 
 
 def _jobs(args, flights: int = 1) -> int:
@@ -564,7 +570,7 @@ def _search_gains(scenario, args, params) -> int:
     points = plan_points(spec)
     workers = _jobs(args, len(grid))
     progress = None if args.quiet else SweepProgress(len(points), out=lambda line: print(line, flush=True))
-    result = run_sweep(spec, base, workers=workers, options=_options(args, workers),
+    result = run_sweep(spec, base, workers=workers, options=_options(args, workers, len(points)),
                        report=progress, planned=None if progress is None else progress.add)
     found = []
     for line in result.boundaries:
@@ -643,10 +649,10 @@ def _sweep(args) -> int:
         workers = backend.slots if args.workers is None else args.workers
         if args.address is not None and args.spin is None:
             args.spin = 0.0  # (this machine's cores say nothing of the nodes': sleep unless told)
-        options = _options(args, workers)
+        options = _options(args, workers, len(points))
     else:
         workers = default_jobs(len(points)) if args.workers is None else args.workers
-        options = _options(args, workers)
+        options = _options(args, workers, len(points))
     progress = None if args.quiet else SweepProgress(len(points), out=lambda line: print(line, flush=True))
     try:
         result = run_sweep(spec, args.out, workers=workers, options=options, report=progress,

@@ -29,6 +29,9 @@ class StackOptions:
     ready_timeout_s: how long to wait for both to listen [s] (`Stack.wait_ready`).
     live_url: both (and the ground's log) stream their channels to the live view served at
         this ws:// URL (sitl_common.live); None: no live view.
+    warm_start: both are forked from a starter that has imported them and loaded their kernels
+        once (ground/warm_start.py; what a batch of flights does), instead of started as fresh
+        interpreters; the same processes, results and logs, ~1.5 s of a core less each.
     """
 
     log_profile: str = "default"
@@ -36,9 +39,10 @@ class StackOptions:
     fast_steps: bool = True
     ready_timeout_s: float = 300.0
     live_url: str | None = None
+    warm_start: bool = False
 
 
-def wait_for_file(path: Path, proc: subprocess.Popen, timeout_s: float) -> str:
+def wait_for_file(path: Path, proc, timeout_s: float) -> str:
     """The text a starting process writes to `path` (its port, its ports), once it is there;
     RuntimeError if the process exits first, TimeoutError after timeout_s. (A process binds
     port 0 and reports the port it got: no port is ever probed for another process to bind.)"""
@@ -65,14 +69,20 @@ def child_env() -> dict[str, str]:
 
 
 class Managed:
-    """A child process (`python -m <args>`) whose stderr goes to `<dir>/<name>.stderr`."""
+    """A child process (`python -m <args>`, or its fork from the warm starter: `warm_start`)
+    whose stderr goes to `<dir>/<name>.stderr`."""
 
-    def __init__(self, name: str, args: list[str], run_dir: Path) -> None:
+    def __init__(self, name: str, args: list[str], run_dir: Path, warm_start: bool = False) -> None:
         self.name = name
         self.stderr_path = run_dir / f"{name}.stderr"
         self._stderr = open(self.stderr_path, "wb")  # noqa: SIM115 - closed in terminate()
-        self.proc = subprocess.Popen([sys.executable, "-m", *args], cwd=REPO, stdout=subprocess.DEVNULL,
-                                     stderr=self._stderr, env=child_env())
+        if warm_start:
+            from ground.warm_start import WarmProcess
+
+            self.proc: subprocess.Popen | WarmProcess = WarmProcess(args, self.stderr_path, REPO, child_env())
+        else:
+            self.proc = subprocess.Popen([sys.executable, "-m", *args], cwd=REPO, stdout=subprocess.DEVNULL,
+                                         stderr=self._stderr, env=child_env())
 
     def wait(self, timeout_s: float) -> int | None:
         """The exit code once the process has ended by itself, or None after timeout_s."""
@@ -124,7 +134,8 @@ def start_plant(run_dir: Path, config_path: Path, wait: bool = True, timeout_s: 
                               "--set", f'log.profile="{options.log_profile}"', "--set", f"clock.spin_s={options.spin_s!r}",
                               "--set", f"clock.fast_step={'true' if options.fast_steps else 'false'}",
                               *(["--duration", repr(duration_s)] if duration_s is not None else []),
-                              *(["--live", options.live_url] if options.live_url else [])], run_dir)
+                              *(["--live", options.live_url] if options.live_url else [])], run_dir,
+                    options.warm_start)
     if not wait:
         return plant, None
     return plant, int(plant.ready(port_file, timeout_s))
@@ -151,7 +162,7 @@ def start_fc(run_dir: Path, plant_port: int | None, gcs_port: int, controller: s
         args.append("--script-hold")
     for name, value in params.items():
         args += ["--param", f"{name}={value!r}"]
-    fc = Managed("fc", args, run_dir)
+    fc = Managed("fc", args, run_dir, options.warm_start)
     if not wait:
         return fc, None
     return fc, json.loads(fc.ready(ports_file, timeout_s))

@@ -24,8 +24,6 @@ from tests.support.processes import REPO
 
 SHORT_S3 = REPO / "tests" / "scenarios" / "short_s3.toml"
 FILES = ("plant.mcap", "fc.mcap", "ground.mcap")
-# Arrival-stamped channels (docs/logs.md): not comparable between two runs.
-_ARRIVAL = ("/fc/mavlink/in", "/plant/commands")
 
 
 class LiveClient(threading.Thread):
@@ -314,14 +312,12 @@ def test_the_vehicle_scenes_numbers_are_mu_colour_and_the_arrow_rule():
 
 
 def test_the_live_view_does_not_change_the_run(live_run):
-    from sitl_common.mcap_log import read_messages
+    from tests.support.logs import deterministic_messages
 
     a, b = live_run["run"], live_run["plain"]
     assert json.loads((a / "results.json").read_text()) == json.loads((b / "results.json").read_text())
     for name in FILES[:2]:
-        ours = [(t, topic, m) for topic, t, m in read_messages(a / name) if topic not in _ARRIVAL]
-        theirs = [(t, topic, m) for topic, t, m in read_messages(b / name) if topic not in _ARRIVAL]
-        assert ours == theirs, name
+        assert deterministic_messages(a / name) == deterministic_messages(b / name), name
 
 
 def test_the_layout_names_only_what_the_stack_publishes(live_run):

@@ -10,8 +10,8 @@ import sys
 import pytest
 
 from sitl_common.mcap_log import LogFile, read_messages, read_topic
-from tests.support.logs import library_messages
-from tests.support.processes import REPO
+from tests.support.logs import deterministic_messages, library_messages
+from tests.support.processes import REPO, processes_naming
 
 SHORT_S3 = str(REPO / "tests" / "scenarios" / "short_s3.toml")
 
@@ -35,11 +35,6 @@ def short_runs(tmp_path_factory):
         assert result.returncode == 0, result.stderr + result.stdout
         out.append(base / name / "intsmc")
     return out
-
-
-def _deterministic_messages(path) -> list:
-    """Everything but the channels stamped on arrival (docs/scripted-runs.md)."""
-    return [(t, topic, m) for topic, t, m in read_messages(path) if topic not in ("/fc/mavlink/in", "/plant/commands")]
 
 
 def test_short_scenario_flies_and_writes_everything(short_runs):
@@ -72,7 +67,7 @@ def test_scenario_runs_are_deterministic(short_runs):
     a, b = (json.loads((r / "results.json").read_text()) for r in short_runs[:2])
     assert a == b
     for log in ("plant.mcap", "fc.mcap"):
-        assert _deterministic_messages(short_runs[0] / log) == _deterministic_messages(short_runs[1] / log), log
+        assert deterministic_messages(short_runs[0] / log) == deterministic_messages(short_runs[1] / log), log
 
 
 def test_the_compiled_steps_give_the_library_paths_flight(short_runs):
@@ -81,7 +76,7 @@ def test_the_compiled_steps_give_the_library_paths_flight(short_runs):
     fast, slow = short_runs[0], short_runs[2]
     assert json.loads((fast / "results.json").read_text()) == json.loads((slow / "results.json").read_text())
     for log in ("plant.mcap", "fc.mcap"):
-        assert _deterministic_messages(fast / log) == _deterministic_messages(slow / log), log
+        assert deterministic_messages(fast / log) == deterministic_messages(slow / log), log
 
 
 def test_a_late_ground_makes_the_run_slower_not_different(short_runs, tmp_path, monkeypatch):
@@ -115,7 +110,7 @@ def test_a_late_ground_makes_the_run_slower_not_different(short_runs, tmp_path, 
     texts = [m["message"] for _, m in read_topic(late / "fc.mcap", "/fc/log")]
     assert not any("Offboard lost" in text for text in texts)
     for log in ("plant.mcap", "fc.mcap"):
-        assert _deterministic_messages(late / log) == _deterministic_messages(short_runs[0] / log), log
+        assert deterministic_messages(late / log) == deterministic_messages(short_runs[0] / log), log
 
 
 def test_logs_read_the_same_with_the_mcap_library_and_its_ros1_decoder(short_runs):
@@ -186,7 +181,6 @@ def test_unreachable_fc_is_a_clear_error():
 def test_a_terminated_ground_leaves_no_process_behind(tmp_path):
     # SIGTERM (a scheduler, `kill`) mid-flight: the ground stops its plant and FC like Ctrl-C
     # does, and no process of the run is left.
-    import os
     import signal
     import time
 
@@ -202,17 +196,6 @@ def test_a_terminated_ground_leaves_no_process_behind(tmp_path):
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=60.0) == 130
 
-    def run_processes() -> list[int]:
-        found = []
-        for pid in (int(p) for p in os.listdir("/proc") if p.isdigit()):
-            try:
-                with open(f"/proc/{pid}/cmdline", "rb") as f:
-                    if str(run).encode() in f.read():
-                        found.append(pid)
-            except OSError:
-                pass
-        return found
-
-    while run_processes() and time.monotonic() < deadline:
+    while processes_naming(run) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert run_processes() == []
+    assert processes_naming(run) == {}

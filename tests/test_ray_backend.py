@@ -15,6 +15,7 @@ from ground.batch import Flight
 from ground.processes import StackOptions
 from ground.scenario import load_scenario
 from ground.sweep import load_spec, run_sweep
+from tests.support.processes import processes_naming
 from tests.support.processes import REPO
 
 ray = pytest.importorskip("ray")
@@ -63,21 +64,6 @@ def test_ray_flies_the_same_points_to_the_same_results(backend, tmp_path):
     assert all(not r.results["crashed"] for r in remote.rows)
 
 
-def _processes_of(run_dir: Path) -> dict[int, str]:
-    """pid → command line of every process whose command line names run_dir (its plant, its FC)."""
-    found = {}
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-                state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
-            except OSError:
-                continue
-            if str(run_dir) in cmdline and state != "Z":
-                found[int(entry.name)] = cmdline
-    return found
-
-
 @pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc to find the processes")
 @pytest.mark.timeout(600)
 def test_a_killed_task_leaves_no_plant_or_fc_behind(backend, tmp_path):
@@ -90,18 +76,18 @@ def test_a_killed_task_leaves_no_plant_or_fc_behind(backend, tmp_path):
             assert time.monotonic() < deadline, "the task's stack never came up"
             ready, _ = ray.wait([ref], timeout=0.2)
             assert not ready, f"the task ended before it was killed: {ray.get(ready[0])}"
-        stack = _processes_of(run_dir)
+        stack = processes_naming(run_dir)
         assert len(stack) == 2 and any("plant_sitl" in c for c in stack.values()) \
             and any(" -m fc " in c for c in stack.values()), stack
         ray.cancel(ref, force=True)  # the worker is killed: it cannot stop its children itself
         with pytest.raises(ray.exceptions.RayError):
             ray.get(ref, timeout=60.0)
         deadline = time.monotonic() + 30.0
-        while (left := _processes_of(run_dir)) and time.monotonic() < deadline:
+        while (left := processes_naming(run_dir)) and time.monotonic() < deadline:
             time.sleep(0.1)
         assert not left, f"orphans left: {left}"
     finally:
-        for pid in _processes_of(run_dir):  # (the test's own clean-up if it failed)
+        for pid in processes_naming(run_dir):  # (the test's own clean-up if it failed)
             try:
                 os.kill(pid, signal.SIGKILL)
             except ProcessLookupError:

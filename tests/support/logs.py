@@ -65,3 +65,16 @@ def library_messages(path: Path, topics: list[str] | None = None,
 def finished_topic(path: Path, topic: str) -> list[tuple[int, Any]]:
     """(log time ns, message) of one topic of a finished file, through mcap's reader."""
     return [(t, m) for _, t, m in library_messages(path, [topic])]
+
+
+# Channels stamped on arrival (docs/logs.md, docs/scripted-runs.md): they differ between two
+# runs of the same flight; everything else must not.
+ARRIVAL_STAMPED = ("/fc/mavlink/in", "/plant/commands")
+
+
+def deterministic_messages(path: Path) -> list[tuple[int, str, Any]]:
+    """(log time, topic, message) of every message of a log but the arrival-stamped channels:
+    what two lockstep runs of the same flight must have alike (read by sitl_common.mcap_log)."""
+    from sitl_common.mcap_log import read_messages
+
+    return [(t, topic, m) for topic, t, m in read_messages(path) if topic not in ARRIVAL_STAMPED]

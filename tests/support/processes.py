@@ -17,6 +17,22 @@ from ground.processes import Managed
 REPO = Path(__file__).resolve().parents[2]
 
 
+def processes_naming(text: str | Path) -> dict[int, str]:
+    """pid → command line of every live (not zombie) process whose command line contains
+    `text` (a run directory: its plant and FC; Linux /proc)."""
+    found = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+                state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
+            except OSError:
+                continue
+            if str(text) in cmdline and state != "Z":
+                found[int(entry.name)] = cmdline
+    return found
+
+
 class PlantProcess:
     """`python -m plant_sitl run` on a free loopback port (ground.processes.Managed: stderr to a
     file, SIGTERM then SIGKILL)."""

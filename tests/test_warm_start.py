@@ -1,0 +1,151 @@
+"""Plant and FC forked from the warm starter (ground/warm_start.py, ground/starter.py): the same
+processes, results and logs as fresh interpreters, the same failures reported, and nothing left
+running when the ground is killed."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from ground.metrics import write_results
+from ground.processes import StackOptions, start_fc
+from ground.runner import run_scenario
+from ground.scenario import load_scenario
+from tests.support.logs import deterministic_messages
+from tests.support.processes import REPO, processes_naming
+
+SHORT_S3 = REPO / "tests" / "scenarios" / "short_s3.toml"
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the starter's lifelines need Linux")
+
+
+@pytest.mark.timeout(300)
+def test_a_warm_started_flight_is_the_fresh_flight(tmp_path):
+    scenario = load_scenario(str(SHORT_S3))
+    runs = {}
+    for name, warm in (("fresh", False), ("warm", True), ("warm-again", True)):
+        runs[name] = tmp_path / name
+        summary = run_scenario(scenario, "intsmc", runs[name], options=StackOptions(spin_s=0.0, warm_start=warm))
+        # Both ended as they do when started fresh: the plant by itself at the run's end, the
+        # FC on the ground's SIGTERM (its log closed: 128 + 15).
+        assert summary["timing"]["exit_codes"] == {"plant": 0, "fc": 143}, name
+    results = {name: write_results(run, scenario.paper) for name, run in runs.items()}
+    assert results["warm"] == results["fresh"] == results["warm-again"]
+    assert results["fresh"]["steps"] == 1501  # (a real flight: 3 s at 500 Hz)
+    for log in ("plant.mcap", "fc.mcap"):
+        fresh = deterministic_messages(runs["fresh"] / log)
+        assert deterministic_messages(runs["warm"] / log) == fresh, log
+        assert deterministic_messages(runs["warm-again"] / log) == fresh, log
+
+
+@pytest.mark.parametrize("warm", [False, True], ids=["fresh", "warm"])
+def test_a_child_that_fails_at_start_is_reported_alike(tmp_path, warm):
+    # An FC refusing its arguments exits with status 2 and says why on its stderr, started
+    # either way; the ground reports the status and where to read the reason.
+    with pytest.raises(RuntimeError, match=r"-m fc exited with 2 before it was ready"):
+        start_fc(tmp_path, 9, 9, "intsmc", {"NO_SUCH_PARAM": 1.0}, timeout_s=300.0,
+                 options=StackOptions(warm_start=warm))
+    assert "NO_SUCH_PARAM" in (tmp_path / "fc.stderr").read_text()
+
+
+_GROUND = """
+import sys
+from pathlib import Path
+from ground.processes import StackOptions
+from ground.runner import run_scenario
+from ground.scenario import load_scenario
+said = []
+def progress(simulated_s, error_m, crashed):
+    if simulated_s >= 1.0 and not said:  # (the test kills us once it reads this)
+        said.append(print("flying", flush=True))
+run_scenario(load_scenario("scenario1"), "intsmc", Path(sys.argv[1]), options=StackOptions(warm_start=True),
+             progress=progress)
+"""
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc to find the processes")
+@pytest.mark.timeout(300)
+def test_a_killed_ground_takes_its_warm_started_stack_with_it(tmp_path):
+    # kill -9 of the ground mid-flight (nothing of it runs to stop its children): its starter
+    # sees its pipe close and exits, and the plant and FC, holding on to the starter, follow.
+    run = tmp_path / "killed"
+    ground = subprocess.Popen([sys.executable, "-c", _GROUND, str(run)], cwd=REPO,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        # A second of the flight flown (blocking read: the test's timeout mark bounds it).
+        assert ground.stdout.readline() == "flying\n", ground.stderr.read()
+        stack = {pid: c for pid, c in processes_naming(run).items() if pid != ground.pid}  # (its argv names it)
+        # Found by their command lines, which read as a fresh start's (setproctitle).
+        assert sorted(c.split(" -m ")[1].split()[0] for c in stack.values()) == ["fc", "plant_sitl"], stack
+        starters = [pid for pid, c in processes_naming("-m ground.starter").items() if _parent(pid) == ground.pid]
+        assert len(starters) == 1 and all(_parent(pid) == starters[0] for pid in stack)
+        ground.send_signal(signal.SIGKILL)
+        ground.wait(timeout=30.0)
+        deadline = time.monotonic() + 30.0
+        while (left := {**processes_naming(run), **{p: "starter" for p in starters if _alive(p)}}) \
+                and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not left, f"left running: {left}"
+        # The FC and plant closed their logs on the lifeline's SIGTERM (finished files), with
+        # the flight's per-step records: over 1 s flown at 500 Hz, less at most the 0.3 s
+        # before the kill a log may lose (issue 10's bar).
+        from sitl_common.mcap_log import is_finished, read_topic
+
+        for log, topic in (("plant.mcap", "/plant/state"), ("fc.mcap", "/fc/control")):
+            assert is_finished(run / log), log
+            assert len(read_topic(run / log, topic)) > 0.7 * 500, log
+    finally:
+        if ground.poll() is None:
+            ground.kill()
+        for pid in processes_naming(run):  # (the test's own clean-up if it failed)
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
+def _parent(pid: int) -> int | None:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return int(f.read().rsplit(")", 1)[1].split()[1])
+    except OSError:
+        return None
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.timeout(300)  # (its warm-up on a loaded machine)
+def test_the_starter_answers_a_bad_request_and_goes_on(tmp_path):
+    # Its pipe's protocol (ground/starter.py): a line that is not a request is answered with an
+    # error, not a crash; the next request is forked and its end reported with its status; end
+    # of input ends the starter.
+    from ground.processes import child_env
+
+    starter = subprocess.Popen([sys.executable, "-m", "ground.starter"], cwd=REPO, env=child_env(),
+                               stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    try:
+        request = {"args": ["plant_sitl", "--help"], "stderr": str(tmp_path / "help.stderr"), "cwd": str(REPO),
+                   "paths": []}
+        starter.stdin.write(b"not json\n" + json.dumps(request).encode() + b"\n")
+        starter.stdin.flush()
+        replies = [json.loads(starter.stdout.readline()) for _ in range(3)]  # (blocking: the timeout mark)
+        assert "error" in replies[0]
+        pid = replies[1]["started"]
+        assert replies[2] == {"ended": pid, "code": 0}
+        starter.stdin.close()
+        assert starter.wait(timeout=30.0) == 0
+    finally:
+        if starter.poll() is None:
+            starter.kill()
