@@ -246,31 +246,67 @@ def sweep_figures(out_dir: Path, metric: str = "max_ep_after_5p9_m") -> list[Pat
     return out
 
 
+def boundary_panels(rows: list[dict[str, str]]) -> tuple[str, list[str], list[tuple[str, ...]]] | None:
+    """How a boundary table (boundary.csv's rows) is drawn: the axis the boundary runs along
+    (of the varied axes, the one with the most values), the other varied axes, and their value
+    combinations, one panel each; None when no axis varies."""
+    others = [a for a in (rows[0] if rows else {}) if a not in ("last_survived", "first_crashed", "note", "controller")]
+    varied = [a for a in others if len({r[a] for r in rows}) > 1]
+    if not varied:
+        return None
+    x_axis = max(varied, key=lambda a: len({r[a] for r in rows}))
+    panel_axes = [a for a in varied if a != x_axis]
+    return x_axis, panel_axes, sorted({tuple(r[a] for a in panel_axes) for r in rows})
+
+
 def _boundary_figure(out_dir: Path) -> list[Path]:
-    """The bisection's boundary (last survived … first crashed) against the one numeric axis it
-    was searched over, per controller."""
+    """The bisection's boundary (last survived … first crashed) against the axis it was searched
+    over (the varied axis with the most values), per controller; lines lost at both ends of the
+    search are marked × at its top. When other axes vary too (a fault pair, a condition), one
+    panel per combination of their values."""
     import csv
     import json
 
     with open(out_dir / "boundary.csv") as f:
-        lines = [r for r in csv.DictReader(f) if r["last_survived"] and r["first_crashed"]]
+        rows = list(csv.DictReader(f))
     spec = json.loads((out_dir / "spec.json").read_text())
-    others = [a for a in (lines[0] if lines else {}) if a not in ("last_survived", "first_crashed", "note", "controller")]
-    varied = [a for a in others if len({r[a] for r in lines}) > 1]
-    if len(varied) != 1:
+    layout = boundary_panels(rows)
+    if layout is None:
         return []
-    fig = _figure((7, 4))
-    ax = fig.subplots()
-    for c in sorted({r.get("controller", "") for r in lines}):
-        pts = sorted((float(r[varied[0]]), float(r["last_survived"]), float(r["first_crashed"]))
-                     for r in lines if r.get("controller", "") == c)
-        x = [p[0] for p in pts]
-        ax.fill_between(x, [p[1] for p in pts], [p[2] for p in pts], alpha=0.3)
-        ax.plot(x, [(p[1] + p[2]) / 2 for p in pts], marker="o", ms=3, label=c or "boundary")
-    ax.set_xlabel(varied[0])
-    ax.set_ylabel(f"{spec['bisect']['axis']} at the survival boundary")
-    ax.grid(alpha=0.3)
-    ax.legend()
+    x_axis, panel_axes, panels = layout
+    ncols = 1 if len(panels) == 1 else 3 if len(panels) % 3 == 0 else 2
+    nrows = -(-len(panels) // ncols)
+    fig = _figure((7 if ncols == 1 else 4.2 * ncols, 4 if nrows == 1 else 3.4 * nrows), wspace_in=0.6)
+    if nrows > 1:
+        fig.subplots_adjust(hspace=0.45)
+    grid = fig.subplots(nrows, ncols, squeeze=False, sharex=True, sharey=True)
+    high = float(spec["bisect"]["high"])
+    for k, panel in enumerate(panels):
+        ax = grid[k // ncols][k % ncols]
+        mine = [r for r in rows if tuple(r[a] for a in panel_axes) == panel]
+        for n, c in enumerate(sorted({r.get("controller", "") for r in rows})):
+            line = [r for r in mine if r.get("controller", "") == c]
+            found = sorted((float(r[x_axis]), float(r["last_survived"]), float(r["first_crashed"]))
+                           for r in line if r["last_survived"] and r["first_crashed"])
+            colour = f"C{n}"
+            if found:
+                x = [p[0] for p in found]
+                ax.fill_between(x, [p[1] for p in found], [p[2] for p in found], alpha=0.3, color=colour)
+            ax.plot([p[0] for p in found], [(p[1] + p[2]) / 2 for p in found], marker="o", ms=3, color=colour,
+                    label=c or "boundary")
+            lost = [float(r[x_axis]) for r in line if r["note"] == "crashes at both ends"]
+            if lost:
+                ax.plot(lost, [high] * len(lost), "x", ms=7, color=colour, label=f"{c} lost for any" if c else "lost")
+        ax.grid(alpha=0.3)
+        if panel_axes:
+            ax.set_title("\n".join(f"{a} = {v}" for a, v in zip(panel_axes, panel)), fontsize=7, y=1.0)
+        if k // ncols == nrows - 1:
+            ax.set_xlabel(x_axis)
+        if k % ncols == 0:
+            ax.set_ylabel(f"{spec['bisect']['axis']}\nat the survival boundary")
+    for k in range(len(panels), nrows * ncols):
+        grid[k // ncols][k % ncols].set_visible(False)
+    grid[0][0].legend(fontsize=7)
     return [_save(fig, out_dir / "sweep_boundary.png")]
 
 

@@ -197,3 +197,24 @@ def test_the_sensor_fault_table_in_the_docs_is_the_committed_results():
     with open(REPO / "docs" / "envelope" / "sensor_faults.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == len(plan_points(spec)) and all(r["status"] == "ok" for r in rows)
+
+
+def test_a_boundary_over_several_conditions_is_drawn_one_panel_per_condition(tmp_path):
+    # A bisection flown for two fault pairs under two conditions: one panel per (pair,
+    # condition), the boundary drawn along the μ1 grid in each, INTSMC and NTSMC in every panel.
+    from ground.figures import boundary_panels, sweep_figures
+
+    header = "controller,faults.1.rotor,param.FC_ALLOC,faults.0.effectiveness,last_survived,first_crashed,note\n"
+    lines = [f"{c},{rotor},{alloc},{mu1},0.3,0.28,\n" for c in ("intsmc", "ntsmc") for rotor in (2, 3)
+             for alloc in (0, 1) for mu1 in (0.4, 0.6, 0.8)]
+    lines.append("ntsmc,3,1,0.2,,,crashes at both ends\n")
+    (tmp_path / "boundary.csv").write_text(header + "".join(lines))
+    import csv
+
+    with open(tmp_path / "boundary.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert boundary_panels(rows) == ("faults.0.effectiveness", ["faults.1.rotor", "param.FC_ALLOC"],
+                                     [("2", "0"), ("2", "1"), ("3", "0"), ("3", "1")])
+    (tmp_path / "spec.json").write_text('{"bisect": {"axis": "faults.1.effectiveness", "high": 1.0}}')
+    (tmp_path / "results.csv").write_text("controller,status\nintsmc,ok\n")
+    assert (tmp_path / "sweep_boundary.png") in sweep_figures(tmp_path)
