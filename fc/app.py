@@ -200,57 +200,64 @@ class FlightController:
             live = LiveTap(open_live(config.live_url, "fc"))
         self.log = FcLog(config.log_path, config.log_profile, live, config.control_period_s) \
             if config.log_path is not None else None
-        self.ports: dict[str, MavlinkPort] = {}
-        for link_config in (config.gcs, config.api):
-            self.ports[link_config.name] = MavlinkPort(Link(link_config), SYSTEM_ID, FC_COMPONENT_ID)
-        self.param_protocols = {name: ParamProtocol(self.params, port.codec) for name, port in self.ports.items()}
-        self.guard: GuardedController | None = None
-        self.compiled_law = None  # the compiled law that flies when no guard does (`_build_cascade`)
-        self._controller_channel: tuple[int, object] | None = None
-        # One key and one set of streams for all ground links (a frame replayed from one link
-        # onto another is refused too); link ids 0, 1 in the signatures we send.
-        self.signing = signing_policy(config)
-        for link_id, port in enumerate(self.ports.values()):
-            self.signing.attach(port.codec, link_id)
-        self.params.on_change.append(self._on_param_change)
-        self.vehicle: Vehicle | None = None
-        self._start_session()
-        self.plant = PlantLink(config.plant_address, self.estimator, SYSTEM_ID, FC_COMPONENT_ID)
-        self._attach_sensor_slots()
-        self.selector = selectors.DefaultSelector()
-        self.selector.register(self.plant.endpoint.sock, selectors.EVENT_READ, "plant")
-        for name, port in self.ports.items():
-            self.selector.register(port.link.endpoint.sock, selectors.EVENT_READ, name)
-        self._plant_port_known = config.plant_port_file is None
-        self._last_wall_heartbeat = 0.0
-        self._sensors_seen = False
-        # The plant's liveness (wall clock): when a datagram of it was last read, whether it is
-        # reported lost (docs/security.md, "Killed processes"), and the simulator sessions seen.
-        self._plant_heard_s = time.monotonic()
-        self._plant_lost = False
-        self.sessions = 1
-        # The last command executed per (link, sender, command): its parameters and ACK, so that
-        # a retransmission is answered without being executed twice (`_repeated_command`).
-        self._last_commands: dict[tuple[str, tuple[str, int], int], tuple[tuple, int, list, float]] = {}
-        # The compiled control step (fc/fast_step.py); None: every step through Python.
-        self._fast: fc_fast.FastStep | None = fc_fast.FastStep(self) if config.fast_step else None
-        self._statustext_id = 0
-        # Rate limit of notices (one per reason per second, ten per second in all), on FC time
-        # or wall time, whichever has run further (sitl_common/rate_limit.py).
-        self._notices = NoticeLimiter()
-        self._notice_clock = LeadingClock()
-        self.steps = 0
-        if self._fast is not None:
-            fc_fast.warm_up(self)
-        if self.guard is not None:
-            reason = self._controller_check()
-            if reason is not None:
-                self.notify("warning", f"controller {self.guard.name} fails its self-check, arming refused: {reason}")
-        if self.log is not None:
-            self.log.metadata("fc_config", {"json": json.dumps(to_dict(config), default=str)})
-            self.log.metadata("parameters", {k: repr(v) for k, v in self.params.snapshot().items()})
-            self.log.metadata("controller", {"spec": config.controller, "class": f"{self.choice.cls.__module__}."
-                                             f"{self.choice.cls.__qualname__}"})
+        try:
+            self.ports: dict[str, MavlinkPort] = {}
+            for link_config in (config.gcs, config.api):
+                self.ports[link_config.name] = MavlinkPort(Link(link_config), SYSTEM_ID, FC_COMPONENT_ID)
+            self.param_protocols = {name: ParamProtocol(self.params, port.codec) for name, port in self.ports.items()}
+            self.guard: GuardedController | None = None
+            self.compiled_law = None  # the compiled law that flies when no guard does (`_build_cascade`)
+            self._controller_channel: tuple[int, object] | None = None
+            # One key and one set of streams for all ground links (a frame replayed from one link
+            # onto another is refused too); link ids 0, 1 in the signatures we send.
+            self.signing = signing_policy(config)
+            for link_id, port in enumerate(self.ports.values()):
+                self.signing.attach(port.codec, link_id)
+            self.params.on_change.append(self._on_param_change)
+            self.vehicle: Vehicle | None = None
+            self._start_session()
+            self.plant = PlantLink(config.plant_address, self.estimator, SYSTEM_ID, FC_COMPONENT_ID)
+            self._attach_sensor_slots()
+            self.selector = selectors.DefaultSelector()
+            self.selector.register(self.plant.endpoint.sock, selectors.EVENT_READ, "plant")
+            for name, port in self.ports.items():
+                self.selector.register(port.link.endpoint.sock, selectors.EVENT_READ, name)
+            self._plant_port_known = config.plant_port_file is None
+            self._last_wall_heartbeat = 0.0
+            self._sensors_seen = False
+            # The plant's liveness (wall clock): when a datagram of it was last read, whether it is
+            # reported lost (docs/security.md, "Killed processes"), and the simulator sessions seen.
+            self._plant_heard_s = time.monotonic()
+            self._plant_lost = False
+            self.sessions = 1
+            # The last command executed per (link, sender, command): its parameters and ACK, so that
+            # a retransmission is answered without being executed twice (`_repeated_command`).
+            self._last_commands: dict[tuple[str, tuple[str, int], int], tuple[tuple, int, list, float]] = {}
+            # The compiled control step (fc/fast_step.py); None: every step through Python.
+            self._fast: fc_fast.FastStep | None = fc_fast.FastStep(self) if config.fast_step else None
+            self._statustext_id = 0
+            # Rate limit of notices (one per reason per second, ten per second in all), on FC time
+            # or wall time, whichever has run further (sitl_common/rate_limit.py).
+            self._notices = NoticeLimiter()
+            self._notice_clock = LeadingClock()
+            self.steps = 0
+            if self._fast is not None:
+                fc_fast.warm_up(self)
+            if self.guard is not None:
+                reason = self._controller_check()
+                if reason is not None:
+                    self.notify("warning", f"controller {self.guard.name} fails its self-check, arming refused: {reason}")
+            if self.log is not None:
+                self.log.metadata("fc_config", {"json": json.dumps(to_dict(config), default=str)})
+                self.log.metadata("parameters", {k: repr(v) for k, v in self.params.snapshot().items()})
+                self.log.metadata("controller", {"spec": config.controller, "class": f"{self.choice.cls.__module__}."
+                                                 f"{self.choice.cls.__qualname__}"})
+        except BaseException:
+            # (a link that cannot bind, a bad key: the log opened above is closed, not left
+            # half-written, and the error goes on to the caller)
+            if self.log is not None:
+                self.log.close()
+            raise
 
     def _start_session(self) -> None:
         """The flight state of one simulator session: the signal bus, estimator, cascade (and
@@ -1049,3 +1056,4 @@ class FlightController:
         self.plant.close()
         for port in self.ports.values():
             port.link.close()
+        self.selector.close()

@@ -72,14 +72,16 @@ class Managed:
     """A child process (`python -m <args>`, or its fork from the warm starter: `warm_start`)
     whose stderr goes to `<dir>/<name>.stderr`."""
 
-    def __init__(self, name: str, args: list[str], run_dir: Path, warm_start: bool = False) -> None:
+    def __init__(self, name: str, args: list[str], run_dir: Path, warm_start: bool = False,
+                 start_timeout_s: float = 600.0) -> None:
         self.name = name
         self.stderr_path = run_dir / f"{name}.stderr"
         self._stderr = open(self.stderr_path, "wb")  # noqa: SIM115 - closed in terminate()
         if warm_start:
             from ground.warm_start import WarmProcess
 
-            self.proc: subprocess.Popen | WarmProcess = WarmProcess(args, self.stderr_path, REPO, child_env())
+            self.proc: subprocess.Popen | WarmProcess = WarmProcess(args, self.stderr_path, REPO, child_env(),
+                                                                        start_timeout_s)
         else:
             self.proc = subprocess.Popen([sys.executable, "-m", *args], cwd=REPO, stdout=subprocess.DEVNULL,
                                          stderr=self._stderr, env=child_env())
@@ -135,7 +137,7 @@ def start_plant(run_dir: Path, config_path: Path, wait: bool = True, timeout_s: 
                               "--set", f"clock.fast_step={'true' if options.fast_steps else 'false'}",
                               *(["--duration", repr(duration_s)] if duration_s is not None else []),
                               *(["--live", options.live_url] if options.live_url else [])], run_dir,
-                    options.warm_start)
+                    options.warm_start, options.ready_timeout_s)
     if not wait:
         return plant, None
     return plant, int(plant.ready(port_file, timeout_s))
@@ -162,7 +164,7 @@ def start_fc(run_dir: Path, plant_port: int | None, gcs_port: int, controller: s
         args.append("--script-hold")
     for name, value in params.items():
         args += ["--param", f"{name}={value!r}"]
-    fc = Managed("fc", args, run_dir, options.warm_start)
+    fc = Managed("fc", args, run_dir, options.warm_start, options.ready_timeout_s)
     if not wait:
         return fc, None
     return fc, json.loads(fc.ready(ports_file, timeout_s))

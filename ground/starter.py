@@ -1,12 +1,17 @@
 """The warm starter's process (`python -m ground.starter`, started by ground/warm_start.py):
 imports the plant and the FC, loads every kernel their start-up loads, then forks one plant or
-FC per request, each becoming exactly `python -m <package> <args>`.
+FC per request, each becoming `python -m <package> <args>`.
 
 Its pipe to the ground, one JSON object per line:
-- in (stdin): `{"args": [package, ...], "stderr": path, "cwd": dir, "paths": [dir, ...]}`;
-- out (stdout): `{"started": pid}` (or `{"error": text}`) per request, in order, and
-  `{"ended": pid, "code": status}` when a child has ended (`subprocess.Popen.returncode`'s
-  convention: the exit status, or minus the signal that ended it).
+- in (stdin): `{"id": n, "args": [package, ...], "env": {...}, "stderr": path, "cwd": dir,
+  "paths": [dir, ...]}` to start a child, `{"signal": pid, "number": signum}` to signal one;
+- out (the stdout it was started with, which the warm-up and the children never see): per start
+  request `{"id": n, "started": pid}` or `{"id": n, "error": text}`, and `{"ended": pid, "code":
+  status}` once a child has ended (`subprocess.Popen.returncode`'s convention: the exit status, or
+  minus the signal that ended it). A pid's "ended" always comes before a later child's "started"
+  with the same pid (only the starter reaps its children, and it reports each at once).
+- Signals go through the starter because only it knows, race-free, whether a pid is still its
+  unreaped child: a signal for any other pid is dropped.
 End of stdin (the ground has ended, however) ends the starter, and the kernel then sends each
 child still running SIGTERM (its lifeline: sitl_common/lifeline.py), on which it closes its
 log and exits.
@@ -50,28 +55,32 @@ def warm_up() -> None:
 
 
 def become(request: dict, starter_fds: tuple[int, ...], starter_pid: int) -> None:
-    """In a forked child: `python -m <request["args"]>` with stdout on /dev/null, stderr
-    appended to request["stderr"], in request["cwd"] with request["paths"] first on the import
-    path (what `ground.processes.child_env` gives a fresh interpreter), holding on to the
-    starter. Never returns: the process exits with the module's status."""
+    """In a forked child: `python -m <request["args"]>` with request["env"] as its environment,
+    stdin and stdout on /dev/null, stderr appended to request["stderr"], in request["cwd"] with
+    request["paths"] first on the import path (what `ground.processes.child_env` gives a fresh
+    interpreter's), holding on to the starter. Never returns: the process exits with the
+    module's status, as a fresh `python -m` would."""
     code = 1
     try:
         signal.set_wakeup_fd(-1)
-        signal.signal(signal.SIGCHLD, signal.SIG_DFL)
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+        for signum, handler in ((signal.SIGCHLD, signal.SIG_DFL), (signal.SIGINT, signal.default_int_handler)):
+            signal.signal(signum, handler)
         null = os.open(os.devnull, os.O_RDWR)
         stderr = os.open(request["stderr"], os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
         os.dup2(null, 0)
         os.dup2(null, 1)
         os.dup2(stderr, 2)
         for fd in (null, stderr, *starter_fds):
-            os.close(fd)
+            if fd > 2:
+                os.close(fd)
+        # What ps, top and /proc/PID/cmdline show: the command a fresh start would have run.
+        setproctitle.setproctitle(" ".join([sys.executable, "-m", *request["args"]]))
         os.chdir(request["cwd"])
+        os.environ.clear()
+        os.environ.update(request["env"])
         sys.path[:0] = [p for p in request["paths"] if p not in sys.path]
         os.environ[PARENT_PID_ENV] = str(starter_pid)
         sys.argv = list(request["args"])
-        # What ps, top and /proc/PID/cmdline show: the command a fresh start would have run.
-        setproctitle.setproctitle(" ".join([sys.executable, "-m", *request["args"]]))
         # As `python -m`: the package's __main__ as "__main__", which takes its lifeline and
         # ends with sys.exit(main()).
         runpy.run_module(request["args"][0], run_name="__main__", alter_sys=True)
@@ -81,36 +90,52 @@ def become(request: dict, starter_fds: tuple[int, ...], starter_pid: int) -> Non
             code = stop.code or 0
         else:
             print(stop.code, file=sys.stderr)
+    except KeyboardInterrupt:  # (ends by SIGINT, as the interpreter ends an uncaught Ctrl-C)
+        code = -signal.SIGINT
     except BaseException:  # noqa: BLE001 - reported as the interpreter would, then status 1
         traceback.print_exc()
+    # What the interpreter's own exit does that a plant or FC needs: join its threads, run the
+    # exit handlers, flush the standard streams. Not the rest of it (tearing down the ~900
+    # modules and objects inherited from the starter takes 0.5-1 s of a core, long enough for
+    # the FC to report its plant lost between a plant's end and its own stop): both close
+    # their logs and files themselves before they return.
+    try:
+        import atexit
+        import threading
+
+        threading._shutdown()  # type: ignore[attr-defined]
+        atexit._run_exitfuncs()
+        sys.stdout.flush()
+        sys.stderr.flush()
     finally:
-        # What the interpreter's own exit does that matters here: join the threads, run the
-        # exit handlers, flush. (Not the starter's clean-up: os._exit.)
-        try:
-            import threading
-
-            threading._shutdown()  # type: ignore[attr-defined]
-            import atexit
-
-            atexit._run_exitfuncs()
-            sys.stdout.flush()
-            sys.stderr.flush()
-        finally:
-            os._exit(code)
+        if code == -signal.SIGINT:
+            signal.signal(signal.SIGINT, signal.SIG_DFL)
+            os.kill(os.getpid(), signal.SIGINT)
+        os._exit(code & 0xFF)
 
 
-def serve() -> int:
-    replies = sys.stdout
+def _single_threaded() -> bool:
+    """fork(2) copies only the calling thread: a starter with another Python thread (a warm-up
+    that left one running) would hand its children whatever that thread held (the GIL's state,
+    a log writer's lock). The native thread pools numpy's and scipy's OpenBLAS start at import
+    are not counted: OpenBLAS shuts its pool down around fork (pthread_atfork), as it must for
+    every forking Python program that imports numpy."""
+    import threading
+
+    return threading.active_count() == 1
+
+
+def serve(reply_fd: int) -> int:
     wake_r, wake_w = os.pipe()
     os.set_blocking(wake_w, False)
     signal.signal(signal.SIGCHLD, lambda signum, frame: None)
     signal.set_wakeup_fd(wake_w)
     starter_pid = os.getpid()
-    starter_fds = (0, wake_r, wake_w)  # (stdout, fd 1, is replaced by /dev/null in the child)
+    starter_fds = (reply_fd, wake_r, wake_w)
+    children: set[int] = set()
 
     def reply(message: dict) -> None:
-        replies.write(json.dumps(message) + "\n")
-        replies.flush()
+        os.write(reply_fd, json.dumps(message).encode() + b"\n")
 
     pending = b""
     while True:
@@ -120,41 +145,62 @@ def serve() -> int:
             continue
         if wake_r in ready:
             os.read(wake_r, 4096)
-        while True:  # reap every child that has ended
+        while children:  # reap every child that has ended, and say so before anything else
             try:
                 pid, status = os.waitpid(-1, os.WNOHANG)
             except ChildProcessError:
                 break
             if pid == 0:
                 break
+            children.discard(pid)
             reply({"ended": pid, "code": os.waitstatus_to_exitcode(status)})
-        if 0 in ready:
-            chunk = os.read(0, 65536)
-            if not chunk:  # the ground has ended: so does the starter, and its children's lifelines
-                return 0
-            pending += chunk
-            *lines, pending = pending.split(b"\n")
-            for line in lines:
-                try:
-                    request = json.loads(line)
-                    sys.stdout.flush()
-                    pid = os.fork()
-                except Exception as error:  # noqa: BLE001 - a bad request is answered, not fatal
-                    reply({"error": f"{type(error).__name__}: {error}"})
+        if 0 not in ready:
+            continue
+        chunk = os.read(0, 65536)
+        if not chunk:  # the ground has ended: so does the starter, and its children's lifelines
+            return 0
+        pending += chunk
+        *lines, pending = pending.split(b"\n")
+        for line in lines:
+            request = None
+            try:
+                request = json.loads(line)
+                if "signal" in request:
+                    if request["signal"] in children:  # (not yet reaped: the pid is still that child)
+                        os.kill(request["signal"], int(request["number"]))
                     continue
-                if pid == 0:
-                    become(request, starter_fds, starter_pid)
-                reply({"started": pid})
+                if not _single_threaded():
+                    raise RuntimeError("the starter has more than one thread: refusing to fork")
+                pid = os.fork()
+            except Exception as error:  # noqa: BLE001 - a bad request is answered, not fatal
+                reply({"id": request.get("id") if isinstance(request, dict) else None,
+                       "error": f"{type(error).__name__}: {error}"})
+                continue
+            if pid == 0:
+                become(request, starter_fds, starter_pid)
+            children.add(pid)
+            reply({"id": request["id"], "started": pid})
 
 
 def main() -> int:
     hold_on_to_parent()
+    # setproctitle claims the memory of argv and the environment strings on first use, which
+    # the children's titles need: now, before a child replaces its environment.
+    setproctitle.setproctitle(setproctitle.getproctitle())
+    # The replies get a descriptor of their own; fd 1 becomes stderr, so that nothing the warm-up
+    # prints (numba's cache debugging, a warning) can corrupt them.
+    reply_fd = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        warm_up()
+    except KeyboardInterrupt:  # (Ctrl-C while warming up: the ground is being stopped too)
+        return 130
     # Ctrl-C reaches the whole process group: the ground and the children handle it (they close
     # their logs); the starter ends when the ground does (its pipe), without a traceback.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    warm_up()
+    gc.collect()  # (what the warm-up left in cycles, its throwaway sockets and selectors, goes now)
     gc.freeze()  # (what the children inherit stays out of their collector's way: copy-on-write)
-    return serve()
+    return serve(reply_fd)
 
 
 if __name__ == "__main__":

@@ -3,133 +3,257 @@ interpreters: what a batch of flights (a sweep, `ground demo`) pays once instead
 
 A plant or FC started as `python -m plant_sitl` / `python -m fc` spends over a second of a core
 importing numpy, numba and its own modules and loading its compiled kernels from numba's cache
-before it listens (docs/benchmarks.md, "Start-up"), twice per flight. With `StackOptions.warm_start`
-one starter process (ground/starter.py) does that once, and each plant and FC is a fork of it: a
-new process with its own memory, sockets, log and simulation, started from the state a fresh
-interpreter reaches before it reads its arguments, which then runs the package's own `__main__`
-with the same arguments, working directory, import path and exit status. A flight flown so has
-the same results and logs as with fresh interpreters (tests/test_warm_start.py compares them).
+before it listens (docs/benchmarks.md, "Flights side by side"), twice per flight. With
+`StackOptions.warm_start` one starter process (ground/starter.py) does that once, and each plant
+and FC is a fork of it: a new process with its own memory, sockets, log and simulation, which
+then runs the package's own `__main__` with the same arguments, environment, working directory,
+import path, exit status and command line (setproctitle) as a fresh start. What differs: the
+modules are already imported (the plant's and the FC's together) and the interpreter's hash seed
+is the starter's. A flight flown so has the same results and logs as with fresh interpreters
+(tests/test_warm_start.py compares them message for message).
 
-One starter per ground process, started with the first warm start and kept until the ground
-ends (`process_starter`): a Ray worker flying point after point keeps its own. What ends them:
-the starter holds on to the ground and each child to the starter (PR_SET_PDEATHSIG,
-sitl_common/lifeline.py), and the starter exits when its pipe from the ground closes, so kill -9
-of the ground (or of the Ray worker) takes the starter and then the plant and FC with it.
+One starter per ground process (`process_starter`), started with the first warm start and kept
+until the ground ends, or replaced when the source files have changed since it imported them: a
+Ray worker flying point after point keeps its own. What ends them: the starter holds on to the
+ground and each child to the starter (PR_SET_PDEATHSIG, sitl_common/lifeline.py), and the
+starter exits when its pipe from the ground closes, so kill -9 of the ground (or of the Ray
+worker) takes the starter and then the plant and FC with it.
 """
 
 from __future__ import annotations
 
-import functools
+import itertools
 import json
 import os
-import queue
 import signal
 import subprocess
 import sys
 import threading
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
+
+from ground.processes import REPO
+
+PACKAGES = ("plant_sitl", "fc", "ground", "sitl_common")
+
+
+@dataclass
+class Child:
+    """One requested child, as the ground knows it: its pid once started, its status once ended."""
+
+    args: list[str]
+    pid: int | None = None
+    code: int | None = None
+    error: str | None = None
+    abandoned: bool = False  # (its start timed out: stopped as soon as it is reported)
+    answered: threading.Event = field(default_factory=threading.Event)
 
 
 class WarmStarter:
     """The starter process and the ground's end of its pipe (protocol: ground/starter.py)."""
 
     def __init__(self, cwd: Path, env: dict[str, str]) -> None:
-        self._request_lock = threading.Lock()
-        self._started: queue.Queue[dict] = queue.Queue()
-        self._ended = threading.Condition()
-        self._codes: dict[int, int] = {}
-        self._running: set[int] = set()
+        self.tree_stamp = tree_stamp()
+        self._lock = threading.Condition()
+        self._ids = itertools.count()
+        self._requested: dict[int, Child] = {}  # request id → child, until answered
+        self._running: dict[int, Child] = {}  # pid → child, until it has ended
         self.closed = False
         # The starter is started by the thread that reads its replies, which lives exactly as
         # long as the starter: its lifeline (PR_SET_PDEATHSIG) follows the thread that forked it,
         # and the caller's thread (a batch's flight thread) may end first.
-        launched: queue.Queue[subprocess.Popen | BaseException] = queue.Queue()
+        launched = threading.Event()
+        self._launch_error: BaseException | None = None
         threading.Thread(target=self._serve, args=(cwd, env, launched), name="warm-starter", daemon=True).start()
-        proc = launched.get()
-        if isinstance(proc, BaseException):
-            raise proc
-        self._proc = proc
+        launched.wait()
+        if self._launch_error is not None:
+            raise self._launch_error
 
-    def start(self, args: list[str], stderr_path: Path, cwd: Path, paths: list[str], timeout_s: float) -> int:
-        """Fork `python -m <args>`; its pid. timeout_s: for the first one, the starter's own
-        warm-up (minutes when the kernels compile after a source change)."""
-        request = json.dumps({"args": args, "stderr": str(stderr_path), "cwd": str(cwd), "paths": paths})
-        with self._request_lock:
+    def start(self, args: list[str], env: dict[str, str], stderr_path: Path, cwd: Path, paths: list[str],
+              timeout_s: float) -> Child:
+        """Fork `python -m <args>` with `env`; the child once started. timeout_s: for the first
+        one, the starter's own warm-up (minutes when the kernels compile after a source change)."""
+        child = Child(list(args))
+        with self._lock:
             if self.closed:
-                raise RuntimeError("the warm starter has ended (see the ground's stderr)")
-            self._proc.stdin.write(request.encode() + b"\n")
-            self._proc.stdin.flush()
+                raise RuntimeError("the warm starter has ended (its error is on the ground's stderr)")
+            request_id = next(self._ids)
+            self._requested[request_id] = child
             try:
-                reply = self._started.get(timeout=timeout_s)
-            except queue.Empty:
-                raise TimeoutError(f"the warm starter did not start {args[0]} within {timeout_s:g} s") from None
-        if "error" in reply:
-            raise RuntimeError(f"the warm starter could not start {args[0]}: {reply['error']}")
-        if "closed" in reply:
-            raise RuntimeError("the warm starter has ended (see the ground's stderr)")
-        with self._ended:
-            self._running.add(reply["started"])
-        return reply["started"]
+                self._proc.stdin.write(json.dumps({"id": request_id, "args": args, "env": env, "stderr": str(stderr_path),
+                                                   "cwd": str(cwd), "paths": paths}).encode() + b"\n")
+                self._proc.stdin.flush()
+            except OSError:  # (the starter has gone: its reader marks it closed)
+                del self._requested[request_id]
+                raise RuntimeError("the warm starter has ended (its error is on the ground's stderr)") from None
+        deadline = time.monotonic() + timeout_s
+        # In slices: a starter that ends meanwhile (Ctrl-C in its warm-up) answers every request.
+        while not child.answered.wait(0.2):
+            if time.monotonic() > deadline:
+                with self._lock:
+                    if not child.answered.is_set():
+                        child.abandoned = True
+                        raise TimeoutError(f"the warm starter did not start {args[0]} within {timeout_s:g} s")
+        if child.error is not None:
+            raise RuntimeError(f"the warm starter could not start {args[0]}: {child.error}")
+        if child.pid is None:
+            raise RuntimeError(f"the warm starter ended before starting {args[0]} (its error is on the ground's stderr)")
+        return child
 
-    def returncode(self, pid: int) -> int | None:
-        with self._ended:
-            return self._codes.get(pid)
+    @property
+    def busy(self) -> bool:
+        """Whether a child of it is still starting or running."""
+        with self._lock:
+            return bool(self._requested or self._running)
 
-    def wait(self, pid: int, timeout_s: float | None) -> int | None:
-        """The exit status of `pid` once it has ended, None after timeout_s."""
-        with self._ended:
-            self._ended.wait_for(lambda: pid in self._codes, timeout_s)
-            return self._codes.get(pid)
+    def wait(self, child: Child, timeout_s: float | None) -> int | None:
+        """The child's exit status once it has ended, None after timeout_s."""
+        with self._lock:
+            self._lock.wait_for(lambda: child.code is not None, timeout_s)
+            return child.code
 
-    def _serve(self, cwd: Path, env: dict[str, str], launched: queue.Queue) -> None:
+    def send_signal(self, child: Child, signum: int) -> None:
+        """Through the starter, which delivers it only while the pid is its unreaped child."""
+        with self._lock:
+            if child.code is not None:
+                return
+            if not self.closed:
+                try:
+                    self._proc.stdin.write(json.dumps({"signal": child.pid, "number": int(signum)}).encode() + b"\n")
+                    self._proc.stdin.flush()
+                    return
+                except OSError:
+                    pass
+        _signal_orphan(child.pid, signum)  # (no starter: the child is init's now)
+
+    def close(self) -> None:
+        """End the starter (its children get their lifelines' SIGTERM)."""
+        with self._lock:
+            if not self.closed:
+                try:
+                    self._proc.stdin.close()
+                except OSError:
+                    pass
+        self._proc.wait()
+
+    def _serve(self, cwd: Path, env: dict[str, str], launched: threading.Event) -> None:
         try:
-            proc = subprocess.Popen([sys.executable, "-m", "ground.starter"], cwd=cwd, env=env,
-                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+            self._proc = subprocess.Popen([sys.executable, "-m", "ground.starter"], cwd=cwd, env=env,
+                                          stdin=subprocess.PIPE, stdout=subprocess.PIPE)
         except BaseException as error:  # noqa: BLE001 - handed to the constructor
-            launched.put(error)
+            self._launch_error = error
+            launched.set()
             return
-        launched.put(proc)
-        for line in proc.stdout:
-            reply = json.loads(line)
+        launched.set()
+        try:
+            for line in self._proc.stdout:
+                try:
+                    reply = json.loads(line)
+                except ValueError:
+                    print(f"warm starter: not a reply, ignored: {line[:200]!r}", file=sys.stderr)
+                    continue
+                self._apply(reply)
+        finally:
+            with self._lock:
+                self.closed = True
+                for child in self._requested.values():
+                    child.abandoned = True
+                    child.answered.set()
+                self._requested.clear()
+                orphans = list(self._running.values())
+                self._lock.notify_all()
+            if self._proc.poll() is None:  # (the replies stopped making sense: end it, and its children)
+                self._proc.terminate()
+            self._proc.wait()
+            self._reap_orphans(orphans)
+
+    def _apply(self, reply: dict) -> None:
+        abandoned = None
+        with self._lock:
             if "ended" in reply:
-                with self._ended:
-                    self._codes[reply["ended"]] = reply["code"]
-                    self._running.discard(reply["ended"])
-                    self._ended.notify_all()
+                child = self._running.pop(reply["ended"], None)
+                if child is not None:
+                    child.code = reply["code"]
+                    self._lock.notify_all()
+                return
+            child = self._requested.pop(reply.get("id"), None)
+            if child is None:
+                return
+            if "started" in reply:
+                child.pid = reply["started"]
+                self._running[child.pid] = child
+                if child.abandoned:
+                    abandoned = child
             else:
-                self._started.put(reply)
-        # The starter has gone (it never does before the ground unless it crashed): its children
-        # get SIGTERM from their lifelines; each counts as ended once it has (it closes its log).
-        self.closed = True
-        proc.wait()
-        self._started.put({"closed": True})
-        with self._ended:
-            orphans = set(self._running)
-        for pid in orphans:
-            deadline = time.monotonic() + 30.0
-            while _alive(pid) and time.monotonic() < deadline:
+                child.error = str(reply.get("error"))
+            child.answered.set()
+        if abandoned is not None:  # (its start timed out: nobody manages it, so it stops now)
+            self.send_signal(abandoned, signal.SIGTERM)
+
+    def _reap_orphans(self, orphans: list[Child]) -> None:
+        """The starter has gone (it never does before the ground unless it crashed or was
+        killed): its children got SIGTERM from their lifelines and are init's now. Each counts as
+        ended once it has (it closes its log first), SIGKILL after 30 s for all together."""
+        deadline = time.monotonic() + 30.0
+        for child in orphans:
+            while _alive(child.pid) and time.monotonic() < deadline:
                 time.sleep(0.05)
-            with self._ended:
-                self._codes[pid] = -signal.SIGTERM
-                self._ended.notify_all()
+            if _alive(child.pid):
+                _signal_orphan(child.pid, signal.SIGKILL)
+            with self._lock:
+                if child.code is None:
+                    child.code = -signal.SIGTERM
+                    self._lock.notify_all()
 
 
-def _alive(pid: int) -> bool:
+def _alive(pid: int | None) -> bool:
+    """Whether pid is a live (not zombie) process."""
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
         return False
-    except PermissionError:
-        return True
-    return True
 
 
-@functools.cache
-def process_starter(cwd: Path, env_items: tuple[tuple[str, str], ...]) -> WarmStarter:
-    """This process's starter for children in `cwd` with that environment, started on first
-    use and kept while this process lives (as the standard library keeps its forkserver)."""
-    return WarmStarter(cwd, dict(env_items))
+def _signal_orphan(pid: int | None, signum: int) -> None:
+    if pid is not None and _alive(pid):
+        try:
+            os.kill(pid, signum)
+        except ProcessLookupError:
+            pass
+
+
+def tree_stamp() -> tuple[int, int]:
+    """(number of files, newest modification) of the four packages' Python sources: a starter
+    that imported an older tree is replaced, as a fresh interpreter would read the new one."""
+    newest, count = 0, 0
+    for package in PACKAGES:
+        for path in (REPO / package).rglob("*.py"):
+            newest = max(newest, path.stat().st_mtime_ns)
+            count += 1
+    return count, newest
+
+
+_starter_lock = threading.Lock()
+_starters: list[WarmStarter] = []  # (this process's current starter, once started: `process_starter`)
+_retired: list[WarmStarter] = []  # (replaced ones, closed once their last child has ended)
+
+
+def process_starter(env: dict[str, str]) -> WarmStarter:
+    """This process's starter, started on first use (with `env`: its children get their own in
+    each request) and kept while the process lives, as the standard library keeps its
+    forkserver; replaced when it has ended or the sources have changed since it imported them
+    (a replaced one is closed once the flights it started have ended)."""
+    with _starter_lock:
+        if _starters and (_starters[0].closed or _starters[0].tree_stamp != tree_stamp()):
+            _retired.append(_starters.pop())
+        for old in [s for s in _retired if not s.busy]:
+            _retired.remove(old)
+            old.close()
+        if not _starters:
+            _starters.append(WarmStarter(REPO, env))
+        return _starters[0]
 
 
 class WarmProcess:
@@ -140,29 +264,25 @@ class WarmProcess:
                  timeout_s: float = 600.0) -> None:
         self.args = [sys.executable, "-m", *module_args]
         paths = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
-        # The starter's own environment is the children's: the launcher's pid is this process's.
-        key = (cwd, tuple(sorted(env.items())))
-        if process_starter(*key).closed:  # (it crashed: a new one)
-            process_starter.cache_clear()
-        self._starter = process_starter(*key)
-        self.pid = self._starter.start(module_args, stderr_path, cwd, paths, timeout_s)
+        self._starter = process_starter(env)
+        self._child = self._starter.start(module_args, env, stderr_path, cwd, paths, timeout_s)
+        self.pid: int = self._child.pid
 
     @property
     def returncode(self) -> int | None:
-        return self._starter.returncode(self.pid)
+        return self._child.code
 
     def poll(self) -> int | None:
-        return self._starter.returncode(self.pid)
+        return self._child.code
 
     def wait(self, timeout: float | None = None) -> int:
-        code = self._starter.wait(self.pid, timeout)
+        code = self._starter.wait(self._child, timeout)
         if code is None:
             raise subprocess.TimeoutExpired(self.args, timeout)
         return code
 
     def send_signal(self, sig: int) -> None:
-        if self.poll() is None:
-            os.kill(self.pid, sig)
+        self._starter.send_signal(self._child, sig)
 
     def kill(self) -> None:
         self.send_signal(signal.SIGKILL)

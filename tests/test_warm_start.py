@@ -29,12 +29,22 @@ pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="th
 def test_a_warm_started_flight_is_the_fresh_flight(tmp_path):
     scenario = load_scenario(str(SHORT_S3))
     runs = {}
+    parents = {}
     for name, warm in (("fresh", False), ("warm", True), ("warm-again", True)):
         runs[name] = tmp_path / name
-        summary = run_scenario(scenario, "intsmc", runs[name], options=StackOptions(spin_s=0.0, warm_start=warm))
+
+        def progress(simulated_s, error_m, crashed, run=runs[name], name=name):
+            if name not in parents:  # (mid-flight: whose children the plant and FC are)
+                parents[name] = {_command(_parent(pid)) for pid in processes_naming(run) if pid != os.getpid()}
+
+        summary = run_scenario(scenario, "intsmc", runs[name], options=StackOptions(spin_s=0.0, warm_start=warm),
+                               progress=progress)
         # Both ended as they do when started fresh: the plant by itself at the run's end, the
         # FC on the ground's SIGTERM (its log closed: 128 + 15).
         assert summary["timing"]["exit_codes"] == {"plant": 0, "fc": 143}, name
+    # Started fresh, the plant and the FC are the test's children; warm, the starter's.
+    assert parents["fresh"] == {_command(os.getpid())}
+    assert all(" -m ground.starter" in command for command in parents["warm"] | parents["warm-again"]), parents
     results = {name: write_results(run, scenario.paper) for name, run in runs.items()}
     assert results["warm"] == results["fresh"] == results["warm-again"]
     assert results["fresh"]["steps"] == 1501  # (a real flight: 3 s at 500 Hz)
@@ -52,6 +62,29 @@ def test_a_child_that_fails_at_start_is_reported_alike(tmp_path, warm):
         start_fc(tmp_path, 9, 9, "intsmc", {"NO_SUCH_PARAM": 1.0}, timeout_s=300.0,
                  options=StackOptions(warm_start=warm))
     assert "NO_SUCH_PARAM" in (tmp_path / "fc.stderr").read_text()
+
+
+@pytest.mark.parametrize("warm", [False, True], ids=["fresh", "warm"])
+def test_an_fc_that_cannot_bind_closes_its_log(tmp_path, warm):
+    # Its GCS port taken: status 1, the reason on stderr, and the log it had opened closed (a
+    # finished file that reads back with its format record), not left half-written.
+    import socket
+
+    from ground.processes import Managed
+    from sitl_common.mcap_log import LogFile, is_finished
+
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind(("127.0.0.1", 0))
+    try:
+        fc = Managed("fc", ["fc", "--plant", "127.0.0.1:9", "--gcs-port", "9", "--gcs-local-port",
+                            str(taken.getsockname()[1]), "--log-dir", str(tmp_path), "--quiet"], tmp_path,
+                     warm_start=warm, start_timeout_s=300.0)
+        assert fc.wait(120.0) == 1
+    finally:
+        taken.close()
+    assert "cannot bind a link" in fc.stderr()
+    assert is_finished(tmp_path / "fc.mcap")
+    assert "log_format" in LogFile(tmp_path / "fc.mcap").metadata
 
 
 _GROUND = """
@@ -75,11 +108,12 @@ def test_a_killed_ground_takes_its_warm_started_stack_with_it(tmp_path):
     # kill -9 of the ground mid-flight (nothing of it runs to stop its children): its starter
     # sees its pipe close and exits, and the plant and FC, holding on to the starter, follow.
     run = tmp_path / "killed"
+    stderr = open(tmp_path / "ground.stderr", "w")  # noqa: SIM115 - (a file: a pipe nobody reads could fill)
     ground = subprocess.Popen([sys.executable, "-c", _GROUND, str(run)], cwd=REPO,
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                              stdout=subprocess.PIPE, stderr=stderr, text=True)
     try:
         # A second of the flight flown (blocking read: the test's timeout mark bounds it).
-        assert ground.stdout.readline() == "flying\n", ground.stderr.read()
+        assert ground.stdout.readline() == "flying\n", (tmp_path / "ground.stderr").read_text()
         stack = {pid: c for pid, c in processes_naming(run).items() if pid != ground.pid}  # (its argv names it)
         # Found by their command lines, which read as a fresh start's (setproctitle).
         assert sorted(c.split(" -m ")[1].split()[0] for c in stack.values()) == ["fc", "plant_sitl"], stack
@@ -101,6 +135,7 @@ def test_a_killed_ground_takes_its_warm_started_stack_with_it(tmp_path):
             assert is_finished(run / log), log
             assert len(read_topic(run / log, topic)) > 0.7 * 500, log
     finally:
+        stderr.close()
         if ground.poll() is None:
             ground.kill()
         for pid in processes_naming(run):  # (the test's own clean-up if it failed)
@@ -118,6 +153,14 @@ def _parent(pid: int) -> int | None:
         return None
 
 
+def _command(pid: int | None) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
 def _alive(pid: int) -> bool:
     try:
         with open(f"/proc/{pid}/stat") as f:
@@ -129,23 +172,72 @@ def _alive(pid: int) -> bool:
 @pytest.mark.timeout(300)  # (its warm-up on a loaded machine)
 def test_the_starter_answers_a_bad_request_and_goes_on(tmp_path):
     # Its pipe's protocol (ground/starter.py): a line that is not a request is answered with an
-    # error, not a crash; the next request is forked and its end reported with its status; end
-    # of input ends the starter.
+    # error, not a crash; the next request is forked and its end reported with the module's own
+    # status (an FC refusing an option: 2, as argparse exits); end of input ends the starter.
     from ground.processes import child_env
 
-    starter = subprocess.Popen([sys.executable, "-m", "ground.starter"], cwd=REPO, env=child_env(),
+    env = child_env()
+    starter = subprocess.Popen([sys.executable, "-m", "ground.starter"], cwd=REPO, env=env,
                                stdin=subprocess.PIPE, stdout=subprocess.PIPE)
     try:
-        request = {"args": ["plant_sitl", "--help"], "stderr": str(tmp_path / "help.stderr"), "cwd": str(REPO),
-                   "paths": []}
+        request = {"id": 7, "args": ["fc", "--no-such-option"], "env": env, "stderr": str(tmp_path / "fc.stderr"),
+                   "cwd": str(REPO), "paths": []}
         starter.stdin.write(b"not json\n" + json.dumps(request).encode() + b"\n")
         starter.stdin.flush()
         replies = [json.loads(starter.stdout.readline()) for _ in range(3)]  # (blocking: the timeout mark)
-        assert "error" in replies[0]
-        pid = replies[1]["started"]
-        assert replies[2] == {"ended": pid, "code": 0}
+        assert "error" in replies[0] and replies[0]["id"] is None
+        assert replies[1]["id"] == 7
+        assert replies[2] == {"ended": replies[1]["started"], "code": 2}
+        assert "--no-such-option" in (tmp_path / "fc.stderr").read_text()
         starter.stdin.close()
         assert starter.wait(timeout=30.0) == 0
     finally:
         if starter.poll() is None:
             starter.kill()
+
+
+@pytest.mark.timeout(300)
+def test_stacks_started_side_by_side_share_one_starter_and_a_late_start_is_stopped(tmp_path):
+    # A batch's flight threads start their processes at the same time: one starter serves them
+    # all. A start that times out (here: before the starter has even warmed up) leaves nothing
+    # behind and shifts no other start's answer.
+    import threading
+
+    from ground.processes import Managed, child_env
+    from ground.warm_start import WarmStarter
+
+    late = WarmStarter(REPO, child_env())
+    try:
+        with pytest.raises(TimeoutError):
+            late.start(["plant_sitl", "run", "--port", "0", "--port-file", str(tmp_path / "late.port")], child_env(),
+                       tmp_path / "late.stderr", REPO, [], timeout_s=0.01)
+        on_time = late.start(["fc", "--no-such-option"], child_env(), tmp_path / "on_time.stderr", REPO, [],
+                             timeout_s=240.0)
+        assert late.wait(on_time, 60.0) == 2  # (its own answer: not the timed-out plant's)
+        deadline = time.monotonic() + 60.0
+        while processes_naming(tmp_path / "late.port") and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not processes_naming(tmp_path / "late.port"), "the timed-out start was left running"
+    finally:
+        late.close()
+
+    plants: list[Managed] = []
+
+    def start(k: int) -> None:
+        plants.append(Managed("plant", ["plant_sitl", "run", "--port", "0", "--port-file", str(tmp_path / f"p{k}.port"),
+                                        "--quiet", "--no-log"], tmp_path, warm_start=True, start_timeout_s=240.0))
+
+    threads = [threading.Thread(target=start, args=(k,)) for k in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=240.0)
+    try:
+        assert len(plants) == 2
+        for k, plant in enumerate(plants):
+            plant.ready(tmp_path / f"p{k}.port", 120.0)
+        assert _parent(plants[0].proc.pid) == _parent(plants[1].proc.pid)
+        assert " -m ground.starter" in _command(_parent(plants[0].proc.pid))
+    finally:
+        codes = [plant.stop() for plant in plants]
+    assert codes == [143, 143]  # (SIGTERM: each closed and exited as a fresh plant does)
