@@ -276,9 +276,11 @@ def _boundary_figure(out_dir: Path) -> list[Path]:
     x_axis, panel_axes, panels = layout
     ncols = 1 if len(panels) == 1 else 3 if len(panels) % 3 == 0 else 2
     nrows = -(-len(panels) // ncols)
-    fig = _figure((7 if ncols == 1 else 4.2 * ncols, 4 if nrows == 1 else 3.4 * nrows), wspace_in=0.6)
-    if nrows > 1:
-        fig.subplots_adjust(hspace=0.45)
+    title_in = 0.13 * len(panel_axes)  # (a panel's title: one line per axis that tells panels apart)
+    height = (4 if nrows == 1 else 3.0 * nrows) + title_in * nrows
+    fig = _figure((7 if ncols == 1 else 4.2 * ncols, height), wspace_in=0.6)
+    fig.subplots_adjust(top=1.0 - (0.25 + title_in) / height,
+                        hspace=(0.45 + title_in) / max(height / nrows - 0.9 - title_in, 1.0))
     grid = fig.subplots(nrows, ncols, squeeze=False, sharex=True, sharey=True)
     high = float(spec["bisect"]["high"])
     for k, panel in enumerate(panels):
