@@ -6,9 +6,12 @@ instance started once, 127.0.0.1, one CPU per core), each into a fresh directory
 variants in ABBA order round by round so that a drift of the shared machine hits both alike.
 Reported: the wall time of each sweep, per point, the difference per point (Ray's overhead:
 task submission, the worker's imports and the result's round trip), and ray.init's own time
-(paid once per sweep). The results must be identical (every results.json byte for byte).
+(paid once per sweep). The results must be identical (every results.json byte for byte). Both
+start plant and FC as `ground sweep` does, forked from a warm starter (ground/warm_start.py:
+the local pool's one per ground, each Ray worker's its own), or as fresh interpreters with
+`--fresh-processes`.
 
-    python bench/ray_overhead.py [--rounds 2] [--json out.json]
+    python bench/ray_overhead.py [--rounds 2] [--fresh-processes] [--json out.json]
 """
 
 from __future__ import annotations
@@ -28,12 +31,12 @@ from bench._common import REPO, machine  # noqa: E402
 SPEC = REPO / "tests" / "sweeps" / "tiny.toml"
 
 
-def fly(spec, out: Path, backend=None) -> tuple[float, dict[str, bytes]]:
+def fly(spec, out: Path, warm: bool, backend=None) -> tuple[float, dict[str, bytes]]:
     from ground.processes import StackOptions
     from ground.sweep import run_sweep
 
     t0 = time.perf_counter()
-    result = run_sweep(spec, out, workers=2, options=StackOptions(spin_s=0.0),
+    result = run_sweep(spec, out, workers=2, options=StackOptions(spin_s=0.0, warm_start=warm),
                        **({} if backend is None else {"backend": backend}))
     wall = time.perf_counter() - t0
     failed = [r.error for r in result.rows if r.status != "ok"]
@@ -45,6 +48,7 @@ def fly(spec, out: Path, backend=None) -> tuple[float, dict[str, bytes]]:
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=2, help="ABBA rounds (each: local, ray, ray, local)")
+    parser.add_argument("--fresh-processes", action="store_true", help="no warm start (see ground/warm_start.py)")
     parser.add_argument("--json", type=Path, help="write the raw numbers here")
     args = parser.parse_args(argv)
     from ground.ray_backend import RayBackend
@@ -62,7 +66,8 @@ def main(argv: list[str] | None = None) -> dict:
         with tempfile.TemporaryDirectory(prefix="bench-ray-") as tmp:
             for r in range(args.rounds):
                 for k, variant in enumerate(("local", "ray", "ray", "local")):
-                    wall, results = fly(spec, Path(tmp) / f"{r}-{k}-{variant}", backend if variant == "ray" else None)
+                    wall, results = fly(spec, Path(tmp) / f"{r}-{k}-{variant}", not args.fresh_processes,
+                                         backend if variant == "ray" else None)
                     if reference is None:
                         reference = results
                     elif results != reference:
@@ -73,6 +78,7 @@ def main(argv: list[str] | None = None) -> dict:
         backend.close()
     local, ray = statistics.median(walls["local"]), statistics.median(walls["ray"])
     out = {"machine": machine(), "load_average_before": load_before, "points_per_sweep": points,
+           "warm_start": not args.fresh_processes,
            "ray_init_s": init_s, "wall_s": walls, "median_wall_s": {"local": local, "ray": ray},
            "per_point_s": {"local": local / points, "ray": ray / points},
            "ray_overhead_per_point_s": (ray - local) / points, "identical_results": True}
