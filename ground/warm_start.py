@@ -65,7 +65,8 @@ class WarmStarter:
         # and the caller's thread (a batch's flight thread) may end first.
         launched = threading.Event()
         self._launch_error: BaseException | None = None
-        threading.Thread(target=self._serve, args=(cwd, env, launched), name="warm-starter", daemon=True).start()
+        self._reader = threading.Thread(target=self._serve, args=(cwd, env, launched), name="warm-starter", daemon=True)
+        self._reader.start()
         launched.wait()
         if self._launch_error is not None:
             raise self._launch_error
@@ -136,6 +137,7 @@ class WarmStarter:
                 except OSError:
                     pass
         self._proc.wait()
+        self._reader.join(timeout=60.0)  # (its last act: `closed`, and its children's statuses)
 
     def _serve(self, cwd: Path, env: dict[str, str], launched: threading.Event) -> None:
         try:

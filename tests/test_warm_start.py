@@ -241,3 +241,18 @@ def test_stacks_started_side_by_side_share_one_starter_and_a_late_start_is_stopp
     finally:
         codes = [plant.stop() for plant in plants]
     assert codes == [143, 143]  # (SIGTERM: each closed and exited as a fresh plant does)
+
+
+@pytest.mark.timeout(300)
+def test_a_starter_is_replaced_once_the_sources_change(monkeypatch):
+    # A fresh interpreter reads the files as they are now: a starter that imported an older
+    # tree is replaced at the next start, and closed once its own children have ended.
+    from ground import warm_start
+    from ground.processes import child_env
+
+    first = warm_start.process_starter(child_env())
+    assert warm_start.process_starter(child_env()) is first  # (unchanged tree: kept)
+    monkeypatch.setattr(warm_start, "tree_stamp", lambda: (0, 0))
+    second = warm_start.process_starter(child_env())
+    assert second is not first and first.closed  # (idle: closed at once)
+    assert warm_start.process_starter(child_env()) is second
