@@ -77,14 +77,18 @@ class Managed:
         self.name = name
         self.stderr_path = run_dir / f"{name}.stderr"
         self._stderr = open(self.stderr_path, "wb")  # noqa: SIM115 - closed in terminate()
-        if warm_start:
-            from ground.warm_start import WarmProcess
+        try:
+            if warm_start:
+                from ground.warm_start import WarmProcess
 
-            self.proc: subprocess.Popen | WarmProcess = WarmProcess(args, self.stderr_path, REPO, child_env(),
-                                                                        start_timeout_s)
-        else:
-            self.proc = subprocess.Popen([sys.executable, "-m", *args], cwd=REPO, stdout=subprocess.DEVNULL,
-                                         stderr=self._stderr, env=child_env())
+                self.proc: subprocess.Popen | WarmProcess = WarmProcess(args, self.stderr_path, REPO, child_env(),
+                                                                            start_timeout_s)
+            else:
+                self.proc = subprocess.Popen([sys.executable, "-m", *args], cwd=REPO, stdout=subprocess.DEVNULL,
+                                             stderr=self._stderr, env=child_env())
+        except BaseException:
+            self._stderr.close()
+            raise
 
     def wait(self, timeout_s: float) -> int | None:
         """The exit code once the process has ended by itself, or None after timeout_s."""

@@ -60,7 +60,7 @@ def become(request: dict, starter_fds: tuple[int, ...], starter_pid: int) -> Non
     request["paths"] first on the import path (what `ground.processes.child_env` gives a fresh
     interpreter's), holding on to the starter. Never returns: the process exits with the
     module's status, as a fresh `python -m` would."""
-    code = 1
+    code, interrupted = 1, False
     try:
         signal.set_wakeup_fd(-1)
         for signum, handler in ((signal.SIGCHLD, signal.SIG_DFL), (signal.SIGINT, signal.default_int_handler)):
@@ -91,7 +91,8 @@ def become(request: dict, starter_fds: tuple[int, ...], starter_pid: int) -> Non
         else:
             print(stop.code, file=sys.stderr)
     except KeyboardInterrupt:  # (ends by SIGINT, as the interpreter ends an uncaught Ctrl-C)
-        code = -signal.SIGINT
+        traceback.print_exc()
+        interrupted = True
     except BaseException:  # noqa: BLE001 - reported as the interpreter would, then status 1
         traceback.print_exc()
     # What the interpreter's own exit does that a plant or FC needs: join its threads, run the
@@ -103,12 +104,13 @@ def become(request: dict, starter_fds: tuple[int, ...], starter_pid: int) -> Non
         import atexit
         import threading
 
-        threading._shutdown()  # type: ignore[attr-defined]
+        if hasattr(threading, "_shutdown"):
+            threading._shutdown()
         atexit._run_exitfuncs()
         sys.stdout.flush()
         sys.stderr.flush()
     finally:
-        if code == -signal.SIGINT:
+        if interrupted:
             signal.signal(signal.SIGINT, signal.SIG_DFL)
             os.kill(os.getpid(), signal.SIGINT)
         os._exit(code & 0xFF)
@@ -135,7 +137,9 @@ def serve(reply_fd: int) -> int:
     children: set[int] = set()
 
     def reply(message: dict) -> None:
-        os.write(reply_fd, json.dumps(message).encode() + b"\n")
+        data = memoryview(json.dumps(message).encode() + b"\n")
+        while data:  # (a signal may cut a write to a full pipe short)
+            data = data[os.write(reply_fd, data):]
 
     pending = b""
     while True:
@@ -177,7 +181,10 @@ def serve(reply_fd: int) -> int:
                        "error": f"{type(error).__name__}: {error}"})
                 continue
             if pid == 0:
-                become(request, starter_fds, starter_pid)
+                try:
+                    become(request, starter_fds, starter_pid)
+                finally:  # (a signal landing in become's last lines: the child still never runs on here)
+                    os._exit(1)
             children.add(pid)
             reply({"id": request["id"], "started": pid})
 

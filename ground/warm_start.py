@@ -12,7 +12,7 @@ modules are already imported (the plant's and the FC's together) and the interpr
 is the starter's. A flight flown so has the same results and logs as with fresh interpreters
 (tests/test_warm_start.py compares them message for message).
 
-One starter per ground process (`process_starter`), started with the first warm start and kept
+One starter per ground process (`reserve_child`), started with the first warm start and kept
 until the ground ends, or replaced when the source files have changed since it imported them: a
 Ray worker flying point after point keeps its own. What ends them: the starter holds on to the
 ground and each child to the starter (PR_SET_PDEATHSIG, sitl_common/lifeline.py), and the
@@ -22,10 +22,12 @@ worker) takes the starter and then the plant and FC with it.
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import json
 import os
 import signal
+import stat
 import subprocess
 import sys
 import threading
@@ -56,6 +58,7 @@ class WarmStarter:
     def __init__(self, cwd: Path, env: dict[str, str]) -> None:
         self.tree_stamp = tree_stamp()
         self._lock = threading.Condition()
+        self._write_lock = threading.Lock()  # (the pipe's writers; never held with _lock)
         self._ids = itertools.count()
         self._requested: dict[int, Child] = {}  # request id → child, until answered
         self._running: dict[int, Child] = {}  # pid → child, until it has ended
@@ -71,42 +74,65 @@ class WarmStarter:
         if self._launch_error is not None:
             raise self._launch_error
 
-    def start(self, args: list[str], env: dict[str, str], stderr_path: Path, cwd: Path, paths: list[str],
-              timeout_s: float) -> Child:
-        """Fork `python -m <args>` with `env`; the child once started. timeout_s: for the first
-        one, the starter's own warm-up (minutes when the kernels compile after a source change)."""
-        child = Child(list(args))
+    def reserve(self, args: list[str]) -> tuple[int, Child]:
+        """A request for a child about to be started (`start`): the starter counts as busy from
+        now, so it is not closed under its caller."""
         with self._lock:
             if self.closed:
                 raise RuntimeError("the warm starter has ended (its error is on the ground's stderr)")
             request_id = next(self._ids)
-            self._requested[request_id] = child
-            try:
-                self._proc.stdin.write(json.dumps({"id": request_id, "args": args, "env": env, "stderr": str(stderr_path),
-                                                   "cwd": str(cwd), "paths": paths}).encode() + b"\n")
-                self._proc.stdin.flush()
-            except OSError:  # (the starter has gone: its reader marks it closed)
-                del self._requested[request_id]
-                raise RuntimeError("the warm starter has ended (its error is on the ground's stderr)") from None
+            child = self._requested[request_id] = Child(list(args))
+            return request_id, child
+
+    def release(self, reserved: tuple[int, Child]) -> None:
+        """A reservation given up unused."""
+        with self._lock:
+            self._requested.pop(reserved[0], None)
+
+    def start(self, reserved: tuple[int, Child], env: dict[str, str], stderr_path: Path, cwd: Path, paths: list[str],
+              timeout_s: float) -> Child:
+        """Fork `python -m <args>` (the reserved child's) with `env`; the child once started.
+        timeout_s: for the first one, the starter's own warm-up (minutes when the kernels compile
+        after a source change). A start given up (timeout, Ctrl-C, a cancelled Ray task) leaves
+        nothing running: its child is stopped as soon as it is reported."""
+        request_id, child = reserved
+        line = json.dumps({"id": request_id, "args": child.args, "env": env, "stderr": str(stderr_path),
+                           "cwd": str(cwd), "paths": paths}).encode() + b"\n"
+        try:
+            self._write(line)
+        except (OSError, ValueError):  # (the starter has gone or is closing: its reader marks it closed)
+            self.release(reserved)
+            raise RuntimeError("the warm starter has ended (its error is on the ground's stderr)") from None
         deadline = time.monotonic() + timeout_s
-        # In slices: a starter that ends meanwhile (Ctrl-C in its warm-up) answers every request.
-        while not child.answered.wait(0.2):
-            if time.monotonic() > deadline:
-                with self._lock:
-                    if not child.answered.is_set():
-                        child.abandoned = True
-                        raise TimeoutError(f"the warm starter did not start {args[0]} within {timeout_s:g} s")
+        try:
+            # In slices: a starter that ends meanwhile (Ctrl-C in its warm-up) answers every request.
+            while not child.answered.wait(0.2):
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"the warm starter did not start {child.args[0]} within {timeout_s:g} s")
+        except BaseException:
+            with self._lock:
+                started = child.answered.is_set() and child.pid is not None
+                child.abandoned = True
+            if started:
+                self.send_signal(child, signal.SIGTERM)
+            raise
         if child.error is not None:
-            raise RuntimeError(f"the warm starter could not start {args[0]}: {child.error}")
+            raise RuntimeError(f"the warm starter could not start {child.args[0]}: {child.error}")
         if child.pid is None:
-            raise RuntimeError(f"the warm starter ended before starting {args[0]} (its error is on the ground's stderr)")
+            raise RuntimeError(f"the warm starter ended before starting {child.args[0]} "
+                               "(its error is on the ground's stderr)")
         return child
+
+    def _write(self, line: bytes) -> None:
+        with self._write_lock:
+            self._proc.stdin.write(line)
+            self._proc.stdin.flush()
 
     @property
     def busy(self) -> bool:
-        """Whether a child of it is still starting or running."""
+        """Whether a child of it is still starting or running (an ended starter is not)."""
         with self._lock:
-            return bool(self._requested or self._running)
+            return not self.closed and bool(self._requested or self._running)
 
     def wait(self, child: Child, timeout_s: float | None) -> int | None:
         """The child's exit status once it has ended, None after timeout_s."""
@@ -117,25 +143,24 @@ class WarmStarter:
     def send_signal(self, child: Child, signum: int) -> None:
         """Through the starter, which delivers it only while the pid is its unreaped child."""
         with self._lock:
-            if child.code is not None:
+            if child.code is not None or child.pid is None:
                 return
-            if not self.closed:
-                try:
-                    self._proc.stdin.write(json.dumps({"signal": child.pid, "number": int(signum)}).encode() + b"\n")
-                    self._proc.stdin.flush()
-                    return
-                except OSError:
-                    pass
+            closed = self.closed
+        if not closed:
+            try:
+                self._write(json.dumps({"signal": child.pid, "number": int(signum)}).encode() + b"\n")
+                return
+            except (OSError, ValueError):
+                pass
         _signal_orphan(child.pid, signum)  # (no starter: the child is init's now)
 
     def close(self) -> None:
         """End the starter (its children get their lifelines' SIGTERM)."""
-        with self._lock:
-            if not self.closed:
-                try:
-                    self._proc.stdin.close()
-                except OSError:
-                    pass
+        with self._write_lock:
+            try:
+                self._proc.stdin.close()
+            except OSError:
+                pass
         self._proc.wait()
         self._reader.join(timeout=60.0)  # (its last act: `closed`, and its children's statuses)
 
@@ -196,16 +221,17 @@ class WarmStarter:
     def _reap_orphans(self, orphans: list[Child]) -> None:
         """The starter has gone (it never does before the ground unless it crashed or was
         killed): its children got SIGTERM from their lifelines and are init's now. Each counts as
-        ended once it has (it closes its log first), SIGKILL after 30 s for all together."""
+        ended once it has (it closes its log first), SIGKILL after 30 s for those left."""
         deadline = time.monotonic() + 30.0
+        while any(_alive(c.pid) for c in orphans) and time.monotonic() < deadline:
+            time.sleep(0.05)
         for child in orphans:
-            while _alive(child.pid) and time.monotonic() < deadline:
-                time.sleep(0.05)
             if _alive(child.pid):
                 _signal_orphan(child.pid, signal.SIGKILL)
             with self._lock:
+                self._running.pop(child.pid, None)
                 if child.code is None:
-                    child.code = -signal.SIGTERM
+                    child.code = -signal.SIGTERM  # (its real status went to whoever reaped it)
                     self._lock.notify_all()
 
 
@@ -226,36 +252,48 @@ def _signal_orphan(pid: int | None, signum: int) -> None:
             pass
 
 
-def tree_stamp() -> tuple[int, int]:
-    """(number of files, newest modification) of the four packages' Python sources: a starter
-    that imported an older tree is replaced, as a fresh interpreter would read the new one."""
-    newest, count = 0, 0
+def tree_stamp() -> str:
+    """A digest of (path, size, modification time) of every file of the four packages (the
+    Python sources and the data they read at import, such as the parameter specs): a starter
+    that imported another tree is replaced, as a fresh interpreter would read the new one."""
+    digest = hashlib.sha256()
     for package in PACKAGES:
-        for path in (REPO / package).rglob("*.py"):
-            newest = max(newest, path.stat().st_mtime_ns)
-            count += 1
-    return count, newest
+        for path in sorted((REPO / package).rglob("*")):
+            if "__pycache__" in path.parts:
+                continue
+            try:
+                st = path.lstat()  # (an editor's lock file may be a dangling link; a file may go)
+            except OSError:
+                continue
+            if stat.S_ISREG(st.st_mode):
+                digest.update(f"{path.relative_to(REPO)}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
+    return digest.hexdigest()
 
 
 _starter_lock = threading.Lock()
-_starters: list[WarmStarter] = []  # (this process's current starter, once started: `process_starter`)
+_starters: list[WarmStarter] = []  # (this process's current starter, once started: `reserve_child`)
 _retired: list[WarmStarter] = []  # (replaced ones, closed once their last child has ended)
 
 
-def process_starter(env: dict[str, str]) -> WarmStarter:
-    """This process's starter, started on first use (with `env`: its children get their own in
-    each request) and kept while the process lives, as the standard library keeps its
-    forkserver; replaced when it has ended or the sources have changed since it imported them
-    (a replaced one is closed once the flights it started have ended)."""
+def reserve_child(env: dict[str, str], args: list[str]) -> tuple[WarmStarter, tuple[int, Child]]:
+    """This process's starter and a reservation on it for a child `args`. The starter is
+    started on first use (with `env`: its children get their own in each request) and kept while
+    the process lives, as the standard library keeps its forkserver; replaced when it has ended
+    or the sources have changed since it imported them (a replaced one is closed once the flights
+    it started have ended)."""
     with _starter_lock:
         if _starters and (_starters[0].closed or _starters[0].tree_stamp != tree_stamp()):
             _retired.append(_starters.pop())
-        for old in [s for s in _retired if not s.busy]:
+        idle = [s for s in _retired if not s.busy]
+        for old in idle:
             _retired.remove(old)
-            old.close()
         if not _starters:
             _starters.append(WarmStarter(REPO, env))
-        return _starters[0]
+        starter = _starters[0]
+        reserved = starter.reserve(args)
+    for old in idle:  # (outside the lock: one warming up takes as long as it takes)
+        old.close()
+    return starter, reserved
 
 
 class WarmProcess:
@@ -266,8 +304,8 @@ class WarmProcess:
                  timeout_s: float = 600.0) -> None:
         self.args = [sys.executable, "-m", *module_args]
         paths = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
-        self._starter = process_starter(env)
-        self._child = self._starter.start(module_args, env, stderr_path, cwd, paths, timeout_s)
+        self._starter, reserved = reserve_child(env, module_args)
+        self._child = self._starter.start(reserved, env, stderr_path, cwd, paths, timeout_s)
         self.pid: int = self._child.pid
 
     @property

@@ -35,7 +35,8 @@ def test_a_warm_started_flight_is_the_fresh_flight(tmp_path):
 
         def progress(simulated_s, error_m, crashed, run=runs[name], name=name):
             if name not in parents:  # (mid-flight: whose children the plant and FC are)
-                parents[name] = {_command(_parent(pid)) for pid in processes_naming(run) if pid != os.getpid()}
+                parents[name] = {(_parent(pid), _command(_parent(pid))) for pid in processes_naming(run)
+                                 if pid != os.getpid()}
 
         summary = run_scenario(scenario, "intsmc", runs[name], options=StackOptions(spin_s=0.0, warm_start=warm),
                                progress=progress)
@@ -43,8 +44,10 @@ def test_a_warm_started_flight_is_the_fresh_flight(tmp_path):
         # FC on the ground's SIGTERM (its log closed: 128 + 15).
         assert summary["timing"]["exit_codes"] == {"plant": 0, "fc": 143}, name
     # Started fresh, the plant and the FC are the test's children; warm, the starter's.
-    assert parents["fresh"] == {_command(os.getpid())}
-    assert all(" -m ground.starter" in command for command in parents["warm"] | parents["warm-again"]), parents
+    assert parents["fresh"] == {(os.getpid(), _command(os.getpid()))}
+    # (one parent for both warm flights' plant and FC: the same starter served the second)
+    assert len(parents["warm"]) == 1 and parents["warm"] == parents["warm-again"], parents
+    assert " -m ground.starter" in next(iter(parents["warm"]))[1], parents
     results = {name: write_results(run, scenario.paper) for name, run in runs.items()}
     assert results["warm"] == results["fresh"] == results["warm-again"]
     assert results["fresh"]["steps"] == 1501  # (a real flight: 3 s at 500 Hz)
@@ -208,12 +211,14 @@ def test_stacks_started_side_by_side_share_one_starter_and_a_late_start_is_stopp
 
     late = WarmStarter(REPO, child_env())
     try:
+        timed_out = late.reserve(["plant_sitl", "run", "--port", "0", "--port-file", str(tmp_path / "late.port")])
         with pytest.raises(TimeoutError):
-            late.start(["plant_sitl", "run", "--port", "0", "--port-file", str(tmp_path / "late.port")], child_env(),
-                       tmp_path / "late.stderr", REPO, [], timeout_s=0.01)
-        on_time = late.start(["fc", "--no-such-option"], child_env(), tmp_path / "on_time.stderr", REPO, [],
-                             timeout_s=240.0)
+            late.start(timed_out, child_env(), tmp_path / "late.stderr", REPO, [], timeout_s=0.01)
+        on_time = late.start(late.reserve(["fc", "--no-such-option"]), child_env(), tmp_path / "on_time.stderr",
+                             REPO, [], timeout_s=240.0)
         assert late.wait(on_time, 60.0) == 2  # (its own answer: not the timed-out plant's)
+        # The timed-out plant was forked after all (it has a pid), and stopped as soon as it was.
+        assert late.wait(timed_out[1], 60.0) is not None and timed_out[1].pid not in (None, on_time.pid)
         deadline = time.monotonic() + 60.0
         while processes_naming(tmp_path / "late.port") and time.monotonic() < deadline:
             time.sleep(0.1)
@@ -246,13 +251,20 @@ def test_stacks_started_side_by_side_share_one_starter_and_a_late_start_is_stopp
 @pytest.mark.timeout(300)
 def test_a_starter_is_replaced_once_the_sources_change(monkeypatch):
     # A fresh interpreter reads the files as they are now: a starter that imported an older
-    # tree is replaced at the next start, and closed once its own children have ended.
+    # tree is replaced at the next start, and closed once nothing it started is still starting
+    # or running (here: a reservation for a child, held, then given up).
     from ground import warm_start
     from ground.processes import child_env
 
-    first = warm_start.process_starter(child_env())
-    assert warm_start.process_starter(child_env()) is first  # (unchanged tree: kept)
-    monkeypatch.setattr(warm_start, "tree_stamp", lambda: (0, 0))
-    second = warm_start.process_starter(child_env())
-    assert second is not first and first.closed  # (idle: closed at once)
-    assert warm_start.process_starter(child_env()) is second
+    first, held = warm_start.reserve_child(child_env(), ["fc"])
+    again, spare = warm_start.reserve_child(child_env(), ["fc"])
+    assert again is first  # (unchanged tree: kept)
+    first.release(spare)
+    monkeypatch.setattr(warm_start, "tree_stamp", lambda: "another tree")
+    second, spare = warm_start.reserve_child(child_env(), ["fc"])
+    second.release(spare)
+    assert second is not first and not first.closed  # (replaced, but busy: kept for its child)
+    first.release(held)
+    third, spare = warm_start.reserve_child(child_env(), ["fc"])
+    third.release(spare)
+    assert third is second and first.closed  # (idle now: closed)

@@ -68,13 +68,18 @@ def finished_topic(path: Path, topic: str) -> list[tuple[int, Any]]:
 
 
 # Channels stamped on arrival (docs/logs.md, docs/scripted-runs.md): they differ between two
-# runs of the same flight; everything else must not.
+# runs of the same flight; everything else must not, but for the FC's notices of its plant's
+# silence, which are judged on the wall clock by design (fc/app.py, PLANT_SILENCE_S: a loaded
+# machine may pause a lockstep plant longer than that between two steps).
 ARRIVAL_STAMPED = ("/fc/mavlink/in", "/plant/commands")
+WALL_CLOCK_NOTICES = ("simulator lost", "simulator back")
 
 
 def deterministic_messages(path: Path) -> list[tuple[int, str, Any]]:
-    """(log time, topic, message) of every message of a log but the arrival-stamped channels:
-    what two lockstep runs of the same flight must have alike (read by sitl_common.mcap_log)."""
+    """(log time, topic, message) of every message of a log but the arrival-stamped channels
+    and the wall-clock notices: what two lockstep runs of the same flight must have alike (read
+    by sitl_common.mcap_log)."""
     from sitl_common.mcap_log import read_messages
 
-    return [(t, topic, m) for topic, t, m in read_messages(path) if topic not in ARRIVAL_STAMPED]
+    return [(t, topic, m) for topic, t, m in read_messages(path) if topic not in ARRIVAL_STAMPED
+            and not (topic == "/fc/log" and str(m.get("message", "")).startswith(WALL_CLOCK_NOTICES))]
