@@ -229,6 +229,9 @@ def sweep_figures(out_dir: Path, metric: str = "max_ep_after_5p9_m") -> list[Pat
             return False
 
     varied = [a for a in axes if a != "controller" and numeric(a)]
+    if len(varied) > 2:  # (the two with the most values make the map; the others are held in turn)
+        keep = sorted(varied, key=lambda a: -len({r[a] for r in rows}))[:2]
+        varied = [a for a in varied if a in keep]
     held = [a for a in axes if a not in varied and a != "controller"]
     controllers = sorted({r.get("controller", "") for r in rows})
     out = []

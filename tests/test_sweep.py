@@ -218,3 +218,16 @@ def test_a_boundary_over_several_conditions_is_drawn_one_panel_per_condition(tmp
     (tmp_path / "spec.json").write_text('{"bisect": {"axis": "faults.1.effectiveness", "high": 1.0}}')
     (tmp_path / "results.csv").write_text("controller,status\nintsmc,ok\n")
     assert (tmp_path / "sweep_boundary.png") in sweep_figures(tmp_path)
+
+
+def test_a_grid_over_three_numeric_axes_is_mapped_over_the_two_largest(tmp_path):
+    # μ1 × μ2 under both allocation laws: one μ1 × μ2 map per law (the axis with the fewest
+    # values is held in turn), not nothing.
+    from ground.figures import sweep_figures
+
+    header = "controller,param.FC_ALLOC,faults.0.effectiveness,faults.1.effectiveness,status,crashed,max_ep_after_5p9_m\n"
+    lines = [f"{c},{alloc},{m1},{m2},ok,{'true' if m1 + m2 < 1 else 'false'},{0.1 + m1 * m2}\n"
+             for c in ("intsmc", "ntsmc") for alloc in (0, 1) for m1 in (0.0, 0.5, 1.0) for m2 in (0.0, 0.5, 1.0)]
+    (tmp_path / "results.csv").write_text(header + "".join(lines))
+    assert sweep_figures(tmp_path) == [tmp_path / "sweep_map_max_ep_after_5p9_m_0.png",
+                                       tmp_path / "sweep_map_max_ep_after_5p9_m_1.png"]
