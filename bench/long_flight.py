@@ -18,7 +18,7 @@ stale steps; the hover's largest excursion; the load average at start and end.
 and dumps a snapshot of each at 1 minute and at the end, then prints the 15 biggest growths by allocation site (slower:
 the numbers of such a run measure the investigation, not the product).
 
-    python bench/long_flight.py [--minutes 10] [--sample 5] [--tracemalloc] [--json]
+    python bench/long_flight.py [--minutes 10] [--sample 5] [--tracemalloc] [--fifo P] [--pin] [--json]
 """
 
 from __future__ import annotations
@@ -58,12 +58,12 @@ def _slope_mb_per_min(samples: list[tuple[float, float]]) -> float:
 
 
 def _fifo(pid: int, priority: int) -> None:
-    """Put a process's main thread (the one that steps and paces) under SCHED_FIFO; its log
-    writer threads keep the normal policy, so a busy writer cannot hold the stepping thread off."""
+    """Put a process's main thread (the one that steps, paces and writes the log) under
+    SCHED_FIFO; other threads (the BLAS pools', idle) keep the normal policy."""
     os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(priority))
 
 
-def fly(minutes: float, sample_s: float, traced: bool, run: Path, fifo_priority: int = 0) -> dict:
+def fly(minutes: float, sample_s: float, traced: bool, run: Path, fifo_priority: int = 0, pin: bool = False) -> dict:
     from ground.link import GroundLink
     from ground.processes import Managed
     from sitl_common.mavlink_io import mavlink
@@ -76,7 +76,7 @@ def fly(minutes: float, sample_s: float, traced: bool, run: Path, fifo_priority:
                                             "--config", str(config), "--log-dir", str(run), "--quiet"]), run)
     g = GroundLink(listen_port=0).start()
     fc = None
-    out: dict = {"minutes": minutes, "tracemalloc": traced, "fifo_priority": fifo_priority,
+    out: dict = {"minutes": minutes, "tracemalloc": traced, "fifo_priority": fifo_priority, "pinned": pin,
                  "load_start": os.getloadavg()}
     try:
         plant_port = int(plant.ready(run / "plant.port", 600.0))
@@ -87,6 +87,10 @@ def fly(minutes: float, sample_s: float, traced: bool, run: Path, fifo_priority:
         if fifo_priority:
             _fifo(plant.proc.pid, fifo_priority)
             _fifo(fc.proc.pid, fifo_priority)
+        if pin:  # the plant's stepping thread alone on CPU 0; the FC and this ground client on CPU 1
+            os.sched_setaffinity(plant.proc.pid, {0})
+            os.sched_setaffinity(fc.proc.pid, {1})
+            os.sched_setaffinity(0, {1})
         g.connect(120.0)
         g.wait_for("ATTITUDE", 120.0)
         for msg_id in (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE):
@@ -162,16 +166,19 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--fifo", type=int, default=0, metavar="PRIORITY",
                         help="run the plant's and the FC's stepping threads under SCHED_FIFO at this priority "
                              "(1-99; needs CAP_SYS_NICE; 0: the normal scheduler)")
+    parser.add_argument("--pin", action="store_true",
+                        help="pin the plant's stepping thread to CPU 0, the FC and this ground client to CPU 1 "
+                             "(a 2-core machine; the scheduling candidate of docs/benchmarks.md)")
     parser.add_argument("--keep", type=Path, help="keep the run's logs in this directory")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     result: dict = {"machine": machine()}
     if args.keep is not None:
         args.keep.mkdir(parents=True, exist_ok=True)
-        result["run"] = fly(args.minutes, args.sample, args.tracemalloc, args.keep, args.fifo)
+        result["run"] = fly(args.minutes, args.sample, args.tracemalloc, args.keep, args.fifo, args.pin)
     else:
         with tempfile.TemporaryDirectory(prefix="bench-long-") as tmp:
-            result["run"] = fly(args.minutes, args.sample, args.tracemalloc, Path(tmp), args.fifo)
+            result["run"] = fly(args.minutes, args.sample, args.tracemalloc, Path(tmp), args.fifo, args.pin)
     if args.json:
         print(json.dumps(result, indent=2, default=str))
     else:
