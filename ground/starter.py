@@ -118,8 +118,8 @@ def become(request: dict, starter_fds: tuple[int, ...], starter_pid: int) -> Non
 
 def _single_threaded() -> bool:
     """fork(2) copies only the calling thread: a starter with another Python thread (a warm-up
-    that left one running) would hand its children whatever that thread held (the GIL's state,
-    a log writer's lock). The native thread pools numpy's and scipy's OpenBLAS start at import
+    that left one running, such as the live view's) would hand its children whatever that thread
+    held (a lock, the state it was changing). The native thread pools numpy's and scipy's OpenBLAS start at import
     are not counted: OpenBLAS shuts its pool down around fork (pthread_atfork), as it must for
     every forking Python program that imports numpy."""
     import threading

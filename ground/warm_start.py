@@ -36,8 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ground.processes import REPO
-
-PACKAGES = ("plant_sitl", "fc", "ground", "sitl_common")
+from sitl_common.numba_cache import PACKAGES
 
 
 @dataclass
@@ -223,10 +222,10 @@ class WarmStarter:
         killed): its children got SIGTERM from their lifelines and are init's now. Each counts as
         ended once it has (it closes its log first), SIGKILL after 30 s for those left."""
         deadline = time.monotonic() + 30.0
-        while any(_alive(c.pid) for c in orphans) and time.monotonic() < deadline:
+        while any(process_alive(c.pid) for c in orphans) and time.monotonic() < deadline:
             time.sleep(0.05)
         for child in orphans:
-            if _alive(child.pid):
+            if process_alive(child.pid):
                 _signal_orphan(child.pid, signal.SIGKILL)
             with self._lock:
                 self._running.pop(child.pid, None)
@@ -235,7 +234,7 @@ class WarmStarter:
                     self._lock.notify_all()
 
 
-def _alive(pid: int | None) -> bool:
+def process_alive(pid: int | None) -> bool:
     """Whether pid is a live (not zombie) process."""
     try:
         with open(f"/proc/{pid}/stat") as f:
@@ -245,7 +244,7 @@ def _alive(pid: int | None) -> bool:
 
 
 def _signal_orphan(pid: int | None, signum: int) -> None:
-    if pid is not None and _alive(pid):
+    if pid is not None and process_alive(pid):
         try:
             os.kill(pid, signum)
         except ProcessLookupError:

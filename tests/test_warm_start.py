@@ -18,7 +18,8 @@ from ground.processes import StackOptions, start_fc
 from ground.runner import run_scenario
 from ground.scenario import load_scenario
 from tests.support.logs import deterministic_messages
-from tests.support.processes import REPO, processes_naming
+from ground.warm_start import process_alive
+from tests.support.processes import REPO, command_line, parent_pid, processes_naming
 
 SHORT_S3 = REPO / "tests" / "scenarios" / "short_s3.toml"
 
@@ -35,7 +36,7 @@ def test_a_warm_started_flight_is_the_fresh_flight(tmp_path):
 
         def progress(simulated_s, error_m, crashed, run=runs[name], name=name):
             if name not in parents:  # (mid-flight: whose children the plant and FC are)
-                parents[name] = {(_parent(pid), _command(_parent(pid))) for pid in processes_naming(run)
+                parents[name] = {(parent_pid(pid), command_line(parent_pid(pid))) for pid in processes_naming(run)
                                  if pid != os.getpid()}
 
         summary = run_scenario(scenario, "intsmc", runs[name], options=StackOptions(spin_s=0.0, warm_start=warm),
@@ -44,7 +45,7 @@ def test_a_warm_started_flight_is_the_fresh_flight(tmp_path):
         # FC on the ground's SIGTERM (its log closed: 128 + 15).
         assert summary["timing"]["exit_codes"] == {"plant": 0, "fc": 143}, name
     # Started fresh, the plant and the FC are the test's children; warm, the starter's.
-    assert parents["fresh"] == {(os.getpid(), _command(os.getpid()))}
+    assert parents["fresh"] == {(os.getpid(), command_line(os.getpid()))}
     # (one parent for both warm flights' plant and FC: the same starter served the second)
     assert len(parents["warm"]) == 1 and parents["warm"] == parents["warm-again"], parents
     assert " -m ground.starter" in next(iter(parents["warm"]))[1], parents
@@ -120,12 +121,12 @@ def test_a_killed_ground_takes_its_warm_started_stack_with_it(tmp_path):
         stack = {pid: c for pid, c in processes_naming(run).items() if pid != ground.pid}  # (its argv names it)
         # Found by their command lines, which read as a fresh start's (setproctitle).
         assert sorted(c.split(" -m ")[1].split()[0] for c in stack.values()) == ["fc", "plant_sitl"], stack
-        starters = [pid for pid, c in processes_naming("-m ground.starter").items() if _parent(pid) == ground.pid]
-        assert len(starters) == 1 and all(_parent(pid) == starters[0] for pid in stack)
+        starters = [pid for pid, c in processes_naming("-m ground.starter").items() if parent_pid(pid) == ground.pid]
+        assert len(starters) == 1 and all(parent_pid(pid) == starters[0] for pid in stack)
         ground.send_signal(signal.SIGKILL)
         ground.wait(timeout=30.0)
         deadline = time.monotonic() + 30.0
-        while (left := {**processes_naming(run), **{p: "starter" for p in starters if _alive(p)}}) \
+        while (left := {**processes_naming(run), **{p: "starter" for p in starters if process_alive(p)}}) \
                 and time.monotonic() < deadline:
             time.sleep(0.1)
         assert not left, f"left running: {left}"
@@ -146,30 +147,6 @@ def test_a_killed_ground_takes_its_warm_started_stack_with_it(tmp_path):
                 os.kill(pid, signal.SIGKILL)
             except ProcessLookupError:
                 pass
-
-
-def _parent(pid: int) -> int | None:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return int(f.read().rsplit(")", 1)[1].split()[1])
-    except OSError:
-        return None
-
-
-def _command(pid: int | None) -> str:
-    try:
-        with open(f"/proc/{pid}/cmdline", "rb") as f:
-            return f.read().replace(b"\0", b" ").decode(errors="replace")
-    except OSError:
-        return ""
-
-
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 @pytest.mark.timeout(300)  # (its warm-up on a loaded machine)
@@ -241,8 +218,8 @@ def test_stacks_started_side_by_side_share_one_starter_and_a_late_start_is_stopp
         assert len(plants) == 2
         for k, plant in enumerate(plants):
             plant.ready(tmp_path / f"p{k}.port", 120.0)
-        assert _parent(plants[0].proc.pid) == _parent(plants[1].proc.pid)
-        assert " -m ground.starter" in _command(_parent(plants[0].proc.pid))
+        assert parent_pid(plants[0].proc.pid) == parent_pid(plants[1].proc.pid)
+        assert " -m ground.starter" in command_line(parent_pid(plants[0].proc.pid))
     finally:
         codes = [plant.stop() for plant in plants]
     assert codes == [143, 143]  # (SIGTERM: each closed and exited as a fresh plant does)

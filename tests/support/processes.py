@@ -13,8 +13,25 @@ import time
 from pathlib import Path
 
 from ground.processes import Managed
+from ground.warm_start import process_alive
 
 REPO = Path(__file__).resolve().parents[2]
+
+
+def command_line(pid: int | None) -> str:
+    """A process's command line, its arguments joined by spaces ("" once it has gone)."""
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
+def parent_pid(pid: int | None) -> int | None:
+    """A process's parent (None once it has gone)."""
+    try:
+        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+    except (OSError, IndexError):
+        return None
 
 
 def processes_naming(text: str | Path) -> dict[int, str]:
@@ -22,14 +39,9 @@ def processes_naming(text: str | Path) -> dict[int, str]:
     `text` (a run directory: its plant and FC; Linux /proc)."""
     found = {}
     for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-                state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
-            except OSError:
-                continue
-            if str(text) in cmdline and state != "Z":
-                found[int(entry.name)] = cmdline
+        if entry.name.isdigit() and str(text) in (cmdline := command_line(entry.name)) \
+                and process_alive(int(entry.name)):
+            found[int(entry.name)] = cmdline
     return found
 
 
